@@ -1,0 +1,80 @@
+"""The Radiosity panel in Properties › Render and the 3D View sidebar."""
+import json
+
+import bpy
+
+
+def _draw(layout, context):
+    props = context.scene.radiosity
+    col = layout.column(align=True)
+    row = col.row(align=True)
+    row.scale_y = 1.4
+    row.operator("radiosity.bake", icon="LIGHT_SUN")
+    row.operator("radiosity.clear", icon="X", text="")
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    box = layout.column(heading="Quality")
+    box.prop(props, "element_size")
+    box.prop(props, "patch_size")
+    box.prop(props, "unshot_threshold")
+    box.prop(props, "visibility_samples")
+    box.prop(props, "light_samples")
+    out = layout.column(heading="Output")
+    out.prop(props, "output")
+    out.prop(props, "attribute_name")
+    out.prop(props, "side_output")
+    out.prop(props, "material_hookup")
+    out.prop(props, "selected_only")
+    out.prop(props, "skip_degenerate")
+    lim = layout.column(heading="Limits")
+    lim.prop(props, "max_shots")
+    lim.prop(props, "max_seconds")
+    if props.last_report:
+        try:
+            rep = json.loads(props.last_report)
+        except ValueError:
+            return
+        box = layout.box()
+        box.label(text=f"Last bake: {rep['total_seconds']:.2f} s, {rep['elements'] // 2} elements",
+                  icon="INFO")
+        box.label(text=f"{rep['shots']} shots, {rep['rays'] / 1e6:.1f} M rays, "
+                       f"unshot {rep['unshot_fraction']:.2%}")
+        for w in rep.get("warnings", [])[:6]:
+            box.label(text=w, icon="ERROR")
+
+
+class RADIOSITY_PT_render(bpy.types.Panel):
+    """Bake diffuse global illumination with the radiosity method."""
+
+    bl_label = "Radiosity Baker"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+
+    def draw(self, context):
+        _draw(self.layout, context)
+
+
+class RADIOSITY_PT_sidebar(bpy.types.Panel):
+    """Bake diffuse global illumination with the radiosity method."""
+
+    bl_label = "Radiosity Baker"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Radiosity"
+
+    def draw(self, context):
+        _draw(self.layout, context)
+
+
+classes = (RADIOSITY_PT_render, RADIOSITY_PT_sidebar)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

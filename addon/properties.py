@@ -1,0 +1,92 @@
+"""Scene settings (``scene.radiosity``), defined once and reused as operator overrides."""
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+
+from ..core.settings import BakeSettings
+
+_DEFAULT = BakeSettings()
+
+
+def setting_props():
+    """name → property; the same definitions serve the scene's PropertyGroup and the operator."""
+    return {
+        "element_size": FloatProperty(
+            name="Element Size", description="Largest element edge (0 = automatic: scene size / 20)",
+            default=0.0, min=0.0, soft_max=10.0, subtype="DISTANCE", unit="LENGTH"),
+        "patch_size": FloatProperty(
+            name="Patch Size", description="Largest shooting patch edge (0 = 2 × element size)",
+            default=0.0, min=0.0, soft_max=10.0, subtype="DISTANCE", unit="LENGTH"),
+        "visibility_samples": IntProperty(
+            name="Visibility Samples", description="Shadow rays per receiver and patch where a "
+            "shadow boundary is found (4 elsewhere)", default=_DEFAULT.visibility_samples, min=1, max=256),
+        "light_samples": IntProperty(
+            name="Light Samples", description="Shadow rays per receiver for area lights and soft "
+            "point, spot and sun lights", default=_DEFAULT.light_samples, min=1, max=1024),
+        "unshot_threshold": FloatProperty(
+            name="Stop at Unshot", description="Stop when the unshot energy falls below this "
+            "fraction of the emitted energy", default=_DEFAULT.unshot_threshold * 100, min=0.001,
+            max=50.0, subtype="PERCENTAGE"),
+        "max_shots": IntProperty(name="Max Shots", description="Hard limit on patches shot",
+                                 default=_DEFAULT.max_shots, min=1),
+        "max_seconds": FloatProperty(name="Time Limit", description="Hard limit on the solve's "
+                                     "time in seconds", default=_DEFAULT.max_seconds, min=1.0),
+        "side_output": EnumProperty(
+            name="Shown Side", description="Which side of each face the result shows",
+            items=[("AUTO", "Auto", "Each face shows its normal side, or its back side where only "
+                    "that is lit (a floor with flipped normals still shows the room's light)"),
+                   ("FRONT", "Normal Side", "Each face shows the side its normal points to, as "
+                    "Cycles' bake does")], default=_DEFAULT.side_output),
+        "skip_degenerate": BoolProperty(
+            name="Skip Degenerate Faces", description="Skip zero-area faces with a warning "
+            "instead of refusing the bake", default=_DEFAULT.skip_degenerate),
+        "selected_only": BoolProperty(
+            name="Selected Only", description="Write results only to the selected objects (the "
+            "whole scene still takes part in the lighting)", default=False),
+        "output": EnumProperty(
+            name="Output", description="Where the result goes",
+            items=[("ATTRIBUTE", "Color Attribute", "A color attribute on each baked mesh"),
+                   ("REFINED_COPY", "Refined Copy", "New meshes at element resolution in a "
+                    "'Radiosity Results' collection (for coarse meshes)")], default="ATTRIBUTE"),
+        "attribute_name": StringProperty(name="Attribute", description="Name of the color "
+                                         "attribute the bake writes", default="Radiosity"),
+        "material_hookup": BoolProperty(
+            name="Show in Renders", description="Add Attribute → Emission nodes (and a new active "
+            "Material Output) so renders show the baked light; Clear removes them", default=False),
+    }
+
+
+def core_settings(values):
+    """A :class:`BakeSettings` from a mapping of the properties above (UI units converted)."""
+    return BakeSettings(
+        element_size=values["element_size"] or None,
+        patch_size=values["patch_size"] or None,
+        visibility_samples=int(values["visibility_samples"]),
+        light_samples=int(values["light_samples"]),
+        unshot_threshold=float(values["unshot_threshold"]) / 100.0,
+        max_shots=int(values["max_shots"]),
+        max_seconds=float(values["max_seconds"]),
+        side_output=values["side_output"],
+        skip_degenerate=bool(values["skip_degenerate"]),
+    )
+
+
+class RADIOSITY_PG_settings(bpy.types.PropertyGroup):
+    """Radiosity Baker settings of a scene."""
+
+    __annotations__ = dict(setting_props(), last_report=StringProperty(
+        name="Last Report", description="The last bake's report (JSON)", default=""))
+
+
+classes = (RADIOSITY_PG_settings,)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Scene.radiosity = bpy.props.PointerProperty(type=RADIOSITY_PG_settings)
+
+
+def unregister():
+    del bpy.types.Scene.radiosity
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,89 @@
+"""``radiosity-bake``: bake a .blend (or the built-in demo) headless with the bpy module.
+
+Examples::
+
+    radiosity-bake --demo cornell -o out/cornell.blend --render out/cornell.png
+    radiosity-bake room.blend -o room_baked.blend --element-size 0.1 --unshot-threshold 0.005
+"""
+import argparse
+import dataclasses
+import json
+import sys
+
+from .core.settings import BakeSettings
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="radiosity-bake", description=__doc__.split("\n")[0])
+    p.add_argument("input", nargs="?", help=".blend file to bake (omit with --demo)")
+    p.add_argument("-o", "--output", required=True, help=".blend file to write")
+    p.add_argument("--demo", choices=["cornell"], help="bake a built-in scene instead of a file")
+    p.add_argument("--render", metavar="PNG", help="also render the baked scene with Cycles")
+    p.add_argument("--selected-only", action="store_true")
+    p.add_argument("--refined-copy", action="store_true",
+                   help="write results to new meshes at element resolution")
+    p.add_argument("--material-hookup", action="store_true",
+                   help="add Attribute → Emission nodes so renders show the baked light")
+    p.add_argument("--attribute-name", default="Radiosity")
+    p.add_argument("--report", metavar="JSON", help="write the bake report as JSON")
+    for f in dataclasses.fields(BakeSettings):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in (bool, "bool"):
+            p.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes", "on"),
+                           default=None, metavar="BOOL")
+        elif f.name in ("element_size", "patch_size", "unshot_threshold", "max_seconds",
+                        "form_factor_cache_mb"):
+            p.add_argument(flag, type=float, default=None)
+        elif f.name == "side_output":
+            p.add_argument(flag, choices=["AUTO", "FRONT"], default=None)
+        else:
+            p.add_argument(flag, type=int, default=None)
+    return p
+
+
+def main(argv=None):
+    args = _parser().parse_args(argv)
+    if not args.input and not args.demo:
+        print("radiosity-bake: give a .blend file or --demo", file=sys.stderr)
+        return 2
+    import bpy  # Blender as a Python module
+
+    import radiosity_baker
+    from radiosity_baker.core.errors import RadiosityError
+    from radiosity_baker.operators import demo
+
+    settings = {f.name: getattr(args, f.name) for f in dataclasses.fields(BakeSettings)
+                if getattr(args, f.name) is not None}
+    try:
+        if args.demo:
+            demo.cornell_scene()
+        else:
+            bpy.ops.wm.open_mainfile(filepath=args.input)
+
+        def progress(fraction, message):
+            print(f"radiosity: {fraction:6.1%} {message}", flush=True)
+
+        report = radiosity_baker.bake(
+            bpy.context.scene, progress=progress, selected_only=args.selected_only,
+            output="REFINED_COPY" if args.refined_copy else "ATTRIBUTE",
+            attribute_name=args.attribute_name,
+            material_hookup=args.material_hookup or bool(args.render), **settings)
+    except RadiosityError as exc:
+        print(f"radiosity-bake: error: {exc}", file=sys.stderr)
+        return 1
+    for w in report.warnings:
+        print(f"radiosity-bake: warning: {w}", file=sys.stderr)
+    print(f"radiosity-bake: {report.summary()}")
+    bpy.ops.wm.save_as_mainfile(filepath=str(args.output))
+    print(f"radiosity-bake: saved {args.output}")
+    if args.render:
+        demo.render_png(bpy.context.scene, args.render)
+        print(f"radiosity-bake: rendered {args.render}")
+    if args.report:
+        with open(args.report, "w") as fh:
+            json.dump(report.as_dict(), fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,181 @@
+"""Analytic point-to-polygon form factors (Lambert's contour formula; Baum, Rushmeier, Winget 1989).
+
+For a differential area at ``p`` with unit normal ``n`` and a polygon ``v_1..v_m`` with
+``R_k = v_k − p``::
+
+    F_dA→A = (1/2π) |Σ_k γ_k · n·(R_k × R_{k+1}) / |R_k × R_{k+1}||,   γ_k = ∠(R_k, R_{k+1})
+
+valid for the part of the polygon in front of the tangent plane of ``p``: each polygon is clipped to
+that plane first. The contour sum is a sum over edges, so clipping needs no polygon compaction:
+every edge contributes its clipped part, and the one edge the clip adds (from where the contour
+leaves the half-space to where it re-enters) lies in the tangent plane.
+"""
+import numpy as np
+
+from .tolerances import TOLERANCES
+
+_TWO_PI = 2.0 * np.pi
+
+
+def _edge_terms(a, b, n, eps):
+    """Σ contribution of the segments a→b (..., 3) seen from the origin with normal n."""
+    c = np.cross(a, b)
+    cn = np.linalg.norm(c, axis=-1)
+    dot = np.einsum("...k,...k->...", a, b)
+    gamma = np.arctan2(cn, dot)
+    scale = np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1)
+    ok = cn > eps * np.maximum(scale, 1e-300)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        term = gamma * np.einsum("...k,...k->...", c, n) / np.where(ok, cn, 1.0)
+    return np.where(ok, term, 0.0)
+
+
+def point_polygon_form_factor(p, n, polygons, eps=TOLERANCES.contour_epsilon):
+    """Unoccluded form factor from differential areas to polygons, clipped to each tangent plane.
+
+    Parameters
+    ----------
+    p : (k, 3) float64
+        Receiving points.
+    n : (k, 3) float64
+        Unit normals of the receiving points.
+    polygons : (k, m, 3) float64
+        Convex planar polygons (one per point), any winding; a triangle may be given as a quad
+        whose last vertex repeats its first (the zero-length edge contributes nothing).
+    eps : float
+        Relative length below which a cross product counts as zero.
+
+    Returns
+    -------
+    (k,) float64 form factors in [0, 1].
+    """
+    R = polygons - p[:, None, :]
+    d = np.einsum("kmj,kj->km", R, n)
+    a = R
+    b = np.roll(R, -1, axis=1)
+    da = d
+    db = np.roll(d, -1, axis=1)
+    ina = da >= 0.0
+    inb = db >= 0.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(ina != inb, da / np.where(ina != inb, da - db, 1.0), 0.0)
+    x = a + t[..., None] * (b - a)               # crossing point on each edge that crosses
+    a_clip = np.where(ina[..., None], a, x)
+    b_clip = np.where(inb[..., None], b, x)
+    terms = _edge_terms(a_clip, b_clip, n[:, None, :], eps)
+    terms = np.where(ina | inb, terms, 0.0)
+    total = terms.sum(axis=1)
+
+    # Closing edge: from the exit point (in → out) to the entry point (out → in).
+    exits = ina & ~inb
+    entries = ~ina & inb
+    has_clip = exits.any(axis=1) & entries.any(axis=1)
+    if has_clip.any():
+        rows = np.flatnonzero(has_clip)
+        xe = x[rows, exits[rows].argmax(axis=1)]
+        xn = x[rows, entries[rows].argmax(axis=1)]
+        total[rows] += _edge_terms(xe, xn, n[rows], eps)
+    return np.clip(np.abs(total) / _TWO_PI, 0.0, 1.0)
+
+
+def polygon_normals(polygons):
+    """Newell normals and areas of (k, m, 3) polygons → ((k, 3) unit, (k,) area)."""
+    nxt = np.roll(polygons, -1, axis=1)
+    nv = 0.5 * np.cross(polygons, nxt).sum(axis=1)
+    area = np.linalg.norm(nv, axis=1)
+    return nv / np.maximum(area, 1e-300)[:, None], area
+
+
+def stratified_unit_square(count, rng):
+    """(count, 2) jittered stratified points in [0, 1)² (an s×t grid with s·t = count)."""
+    s = int(np.floor(np.sqrt(count)))
+    while count % s:
+        s -= 1
+    t = count // s
+    i, j = np.meshgrid(np.arange(s), np.arange(t), indexing="ij")
+    u = (i.ravel() + rng.random(count)) / s
+    v = (j.ravel() + rng.random(count)) / t
+    return np.stack([u, v], axis=1)
+
+
+def sample_polygons(polygons, is_quad, uv):
+    """Map unit-square samples onto quads (bilinear) and triangles (area-uniform).
+
+    Parameters
+    ----------
+    polygons : (k, 4, 3) float64 — a triangle's 4th vertex repeats its first
+    is_quad : (k,) bool
+    uv : (k, s, 2) or (s, 2) float64 in [0, 1)
+
+    Returns
+    -------
+    (k, s, 3) float64 points.
+    """
+    if uv.ndim == 2:
+        uv = np.broadcast_to(uv, (polygons.shape[0],) + uv.shape)
+    u = uv[..., 0:1]
+    v = uv[..., 1:2]
+    v0, v1, v2, v3 = (polygons[:, None, i, :] for i in range(4))
+    quad = (1 - u) * (1 - v) * v0 + u * (1 - v) * v1 + u * v * v2 + (1 - u) * v * v3
+    su = np.sqrt(u)
+    tri = (1 - su) * v0 + su * (1 - v) * v1 + su * v * v2
+    return np.where(is_quad[:, None, None], quad, tri)
+
+
+def _sub_templates(s):
+    """Parameter-space corners of an s×s split: quads (s², 4, 2) in (u, v), triangles (s², 4, 2)
+    in barycentric (a, b) with the 4th corner repeating the first."""
+    quads = []
+    for j in range(s):
+        for i in range(s):
+            quads.append([(i / s, j / s), ((i + 1) / s, j / s), ((i + 1) / s, (j + 1) / s),
+                          (i / s, (j + 1) / s)])
+    tris = []
+    for i in range(s):
+        for j in range(s - i):
+            a = [(i / s, j / s), ((i + 1) / s, j / s), (i / s, (j + 1) / s)]
+            tris.append(a + [a[0]])
+            if i + j <= s - 2:
+                b = [((i + 1) / s, j / s), ((i + 1) / s, (j + 1) / s), (i / s, (j + 1) / s)]
+                tris.append(b + [b[0]])
+    return np.array(quads), np.array(tris)
+
+
+def sub_corner_weights(s):
+    """Interpolation weights of the 4 parent corners at each sub-polygon's centre.
+
+    Returns (quad_weights (s², 4), tri_weights (s², 4)) in the order of
+    :func:`subdivide_polygons` — bilinear for quads, barycentric (4th weight 0) for triangles.
+    """
+    quv, tab = _sub_templates(s)
+    qc = quv.mean(axis=1)
+    u, v = qc[:, 0], qc[:, 1]
+    qw = np.stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v], axis=1)
+    tc = tab[:, :3].mean(axis=1)
+    a, b = tc[:, 0], tc[:, 1]
+    tw = np.stack([1 - a - b, a, b, np.zeros_like(a)], axis=1)
+    return qw, tw
+
+
+def subdivide_polygons(polygons, is_quad, s):
+    """Split quads bilinearly and triangles barycentrically into s² sub-polygons each.
+
+    Parameters
+    ----------
+    polygons : (k, 4, 3) float64 (triangles repeat their first vertex)
+    is_quad : (k,) bool
+    s : int
+
+    Returns
+    -------
+    (k, s², 4, 3) float64 sub-polygons, same winding.
+    """
+    quv, tab = _sub_templates(s)
+    v0, v1, v2, v3 = (polygons[:, None, None, i, :] for i in range(4))
+    u = quv[None, ..., 0:1]
+    v = quv[None, ..., 1:2]
+    quad = (1 - u) * (1 - v) * v0 + u * (1 - v) * v1 + u * v * v2 + (1 - u) * v * v3
+    a = tab[None, ..., 0:1]
+    b = tab[None, ..., 1:2]
+    tri = v0 + a * (v1 - v0) + b * (v2 - v0)
+    return np.where(is_quad[:, None, None, None], quad, tri)

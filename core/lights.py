@@ -1,0 +1,167 @@
+"""Direct light from Blender lights at every receiver, with shadow rays, in Cycles' units.
+
+Conventions (Cycles 5.x source, checked against Cycles bakes in ``tests/``):
+
+- point / spot of power P (W): intensity ``I = P / (4π)`` W/sr, ``E = I cosθ / d²``; a point with a
+  radius is a sphere of the same total power, which outside it gives the same irradiance, or with
+  "soft falloff" (Blender's default) a disc facing the receiver, ``E = I cosθ / (d² + r²)``; soft
+  shadows come from sampling that disc;
+- spot attenuation: ``smoothstep((cosφ − cos(size/2)) / (blend · (1 − cos(size/2))))``;
+- sun of strength S (W/m²): ``E = S cosθ``; an angle gives soft shadows;
+- area light of power P and area A: radiance ``L = P / (π A)`` from its −Z side only; the
+  irradiance is the analytic polygon form factor ``E = π L F`` times the visible fraction.
+"""
+import numpy as np
+
+from .formfactor import point_polygon_form_factor, stratified_unit_square
+from .scene import AREA, DISK, ELLIPSE, POINT, SPOT, SUN
+
+_DISK_SIDES = 32
+
+
+def _orthonormal(d):
+    """Two unit vectors orthogonal to each unit vector in d (k, 3)."""
+    a = np.where(np.abs(d[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    u = np.cross(d, a)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return u, np.cross(d, u)
+
+
+def _disk_samples(uv):
+    """Concentric-free polar map of unit-square samples onto the unit disk → (s, 2)."""
+    r = np.sqrt(uv[:, 0])
+    t = 2 * np.pi * uv[:, 1]
+    return np.stack([r * np.cos(t), r * np.sin(t)], axis=1)
+
+
+def spot_attenuation(cos_angle, spot_size, spot_blend):
+    """Cycles' spot mask: smoothstep on the cosine, hard edge when blend is 0."""
+    cos_half = np.cos(spot_size / 2)
+    denom = spot_blend * (1 - cos_half)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(denom > 0, (cos_angle - cos_half) / np.where(denom > 0, denom, 1.0),
+                     np.where(cos_angle > cos_half, 1.0, 0.0))
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3 - 2 * t)
+
+
+def area_light_polygon(lights, i):
+    """World polygon of area light i: (m, 3), counter-clockwise seen from its lit (−Z) side."""
+    c = lights.position[i]
+    au = lights.axis_u[i] * lights.size_u[i] * 0.5
+    av = lights.axis_v[i] * lights.size_v[i] * 0.5
+    if lights.shape[i] in (DISK, ELLIPSE):
+        # Area-preserving inscribed polygon: scale the radius so the polygon's area is πab.
+        k = np.sqrt(2 * np.pi / (_DISK_SIDES * np.sin(2 * np.pi / _DISK_SIDES)))
+        t = -2 * np.pi * np.arange(_DISK_SIDES) / _DISK_SIDES
+        return c + k * (np.cos(t)[:, None] * au + np.sin(t)[:, None] * av)
+    return c + np.array([-au - av, -au + av, au + av, au - av])
+
+
+def area_light_area(lights, i):
+    a = lights.size_u[i] * lights.size_v[i] * np.linalg.norm(lights.axis_u[i]) * \
+        np.linalg.norm(lights.axis_v[i])
+    return a * (np.pi / 4 if lights.shape[i] in (DISK, ELLIPSE) else 1.0)
+
+
+def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far):
+    """Irradiance from every Blender light at oriented points.
+
+    Parameters
+    ----------
+    lights : Lights
+    points : (r, 3) float64 — receiving points
+    normals : (r, 3) float64 — unit normals of the receiving side
+    caster : RayCaster
+    offset : float — ray end offset in scene units
+    samples : int — shadow rays per point for lights with a size
+    rng : numpy Generator
+    far : float — a length beyond the scene, for sun rays
+
+    Returns
+    -------
+    (r, 3) float64 irradiance (W/m²) per RGB band.
+    """
+    E = np.zeros((len(points), 3))
+    origin = points + normals * offset
+    for i in range(len(lights)):
+        kind = lights.kind[i]
+        if kind in (POINT, SPOT):
+            w = lights.position[i] - points
+            d2 = np.einsum("ij,ij->i", w, w)
+            d = np.sqrt(d2)
+            cos_r = np.einsum("ij,ij->i", w, normals) / np.maximum(d, 1e-300)
+            intensity = np.ones(len(points)) / (4 * np.pi)
+            if kind == SPOT:
+                intensity = intensity * spot_attenuation(
+                    np.einsum("ij,j->i", -w, lights.direction[i]) / np.maximum(d, 1e-300),
+                    lights.spot_size[i], lights.spot_blend[i])
+            lit = (cos_r > 0) & (intensity > 0) & (d > lights.radius[i])
+            idx = np.flatnonzero(lit)
+            if len(idx) == 0:
+                continue
+            if lights.radius[i] > 0:
+                n_s = samples
+                uv = stratified_unit_square(n_s, rng)
+                disk = _disk_samples(uv) * lights.radius[i]
+                dirs = w[idx] / d[idx, None]
+                u, v = _orthonormal(dirs)
+                tgt = (lights.position[i] + disk[None, :, 0:1] * u[:, None] + disk[None, :, 1:2] * v[:, None])
+            else:
+                n_s = 1
+                tgt = np.broadcast_to(lights.position[i], (len(idx), 1, 3))
+            org = np.repeat(origin[idx], n_s, axis=0)
+            vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), n_s).mean(axis=1)
+            falloff = d2[idx] + lights.soft_falloff[i] * lights.radius[i] ** 2
+            e = intensity[idx] * cos_r[idx] / falloff * vis
+            E[idx] += e[:, None] * lights.power[i][None, :]
+        elif kind == SUN:
+            to_sun = -lights.direction[i]
+            cos_r = normals @ to_sun
+            idx = np.flatnonzero(cos_r > 0)
+            if len(idx) == 0:
+                continue
+            half = lights.radius[i] / 2
+            if half > 0:
+                n_s = samples
+                uv = stratified_unit_square(n_s, rng)
+                disk = _disk_samples(uv) * np.tan(half)
+                u, v = _orthonormal(to_sun[None, :])
+                dirs = to_sun[None, :] + disk[:, 0:1] * u + disk[:, 1:2] * v
+                dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+            else:
+                n_s = 1
+                dirs = to_sun[None, :]
+            tgt = origin[idx][:, None, :] + far * dirs[None, :, :]
+            org = np.repeat(origin[idx], n_s, axis=0)
+            vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), n_s).mean(axis=1)
+            E[idx] += (cos_r[idx] * vis)[:, None] * lights.power[i][None, :]
+        elif kind == AREA:
+            area = area_light_area(lights, i)
+            if not area > 0:
+                continue
+            poly = area_light_polygon(lights, i)
+            # One-sided: only points on the light's −Z side are lit.
+            front = (points - lights.position[i]) @ lights.direction[i] > 0
+            idx = np.flatnonzero(front)
+            if len(idx) == 0:
+                continue
+            F = point_polygon_form_factor(points[idx], normals[idx],
+                                          np.broadcast_to(poly, (len(idx),) + poly.shape))
+            sel = F > 0
+            idx, F = idx[sel], F[sel]
+            if len(idx) == 0:
+                continue
+            uv = stratified_unit_square(samples, rng)
+            if lights.shape[i] in (DISK, ELLIPSE):
+                st = _disk_samples(uv) * 0.5
+            else:
+                st = uv - 0.5
+            tgt = (lights.position[i] + st[:, 0:1] * lights.axis_u[i] * lights.size_u[i]
+                   + st[:, 1:2] * lights.axis_v[i] * lights.size_v[i])
+            tgt = tgt + lights.direction[i] * offset
+            org = np.repeat(origin[idx], samples, axis=0)
+            vis = caster.visible(org, np.tile(tgt, (len(idx), 1))).reshape(len(idx), samples).mean(axis=1)
+            radiance = lights.power[i] / (np.pi * area)
+            E[idx] += (np.pi * F * vis)[:, None] * radiance[None, :]
+    return E

@@ -1,0 +1,101 @@
+"""The one settings object that flows through a bake."""
+from dataclasses import dataclass, fields, replace
+from typing import Optional
+
+from .errors import InvalidSettingsError
+
+#: Values accepted by :attr:`BakeSettings.side_output`.
+SIDE_OUTPUT_MODES = ("AUTO", "FRONT")
+
+
+@dataclass(frozen=True)
+class BakeSettings:
+    """Everything a bake needs to know, in scene units (Blender metres) and Cycles' conventions.
+
+    Attributes
+    ----------
+    element_size : float or None
+        Largest element edge, in scene units. ``None`` picks the scene diagonal / 20.
+    patch_size : float or None
+        Largest shooting patch edge, in scene units. ``None`` picks 2 × element size.
+    visibility_samples : int
+        Shadow rays per receiver and shooting patch of full patch size (smaller patches use fewer,
+        never less than 1); stratified over the patch.
+    light_samples : int
+        Shadow rays per receiver and Blender light with a size (area lights, soft point/spot/sun).
+    unshot_threshold : float
+        Stop shooting when unshot power falls below this fraction of the power first emitted
+        (mesh emission plus first reflection of Blender lights).
+    max_shots : int
+        Hard limit on shooting steps (patches shot).
+    max_seconds : float
+        Hard limit on the solve's wall time.
+    shots_per_step : int
+        Patches shot together in one step (one batched Embree call for their visibility).
+    ambient : bool
+        Add Cohen's ambient term for the energy still unshot when the solve stops.
+    side_output : str
+        ``"FRONT"``: each face shows the side its normal points to, as Cycles' bake does;
+        ``"AUTO"``: the same, except faces whose front side is unlit while the back side is lit
+        (a floor with flipped normals in a closed room) show their back side.
+    skip_degenerate : bool
+        Skip zero-area faces (with a warning) instead of refusing the bake.
+    form_factor_cache_mb : float
+        Memory allowed for caching form-factor rows for re-shooting.
+    seed : int
+        Seed for the stratified jitter; bakes are deterministic.
+    strict : bool
+        Assert invariants (non-negative, finite form factors, unshot power never rising).
+    threads : int
+        Worker threads for ray casting (embreex releases the GIL). 0 = all cores.
+    """
+
+    element_size: Optional[float] = None
+    patch_size: Optional[float] = None
+    visibility_samples: int = 16
+    light_samples: int = 16
+    unshot_threshold: float = 0.01
+    max_shots: int = 100000
+    max_seconds: float = 600.0
+    shots_per_step: int = 16
+    ambient: bool = True
+    side_output: str = "AUTO"
+    skip_degenerate: bool = False
+    form_factor_cache_mb: float = 512.0
+    seed: int = 0
+    strict: bool = False
+    threads: int = 0
+
+    def __post_init__(self):
+        def bad(name, why):
+            raise InvalidSettingsError(f"Setting '{name}' = {getattr(self, name)!r}: {why}")
+
+        for name in ("element_size", "patch_size"):
+            value = getattr(self, name)
+            if value is not None and not (value > 0 and value < float("inf")):
+                bad(name, "must be a positive length (or None for automatic)")
+        for name in ("visibility_samples", "light_samples", "max_shots", "shots_per_step"):
+            if int(getattr(self, name)) < 1:
+                bad(name, "must be at least 1")
+        if not (0.0 < self.unshot_threshold < 1.0):
+            bad("unshot_threshold", "must lie between 0 and 1 (a fraction of emitted power)")
+        if not self.max_seconds > 0:
+            bad("max_seconds", "must be positive")
+        if self.side_output not in SIDE_OUTPUT_MODES:
+            bad("side_output", f"must be one of {', '.join(SIDE_OUTPUT_MODES)}")
+        if self.threads < 0:
+            bad("threads", "must be 0 (all cores) or positive")
+
+    @classmethod
+    def from_kwargs(cls, **kwargs) -> "BakeSettings":
+        """Build settings from keyword arguments, refusing unknown names with a clear message."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise InvalidSettingsError(
+                f"Unknown setting(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        return cls(**kwargs)
+
+    def with_(self, **changes) -> "BakeSettings":
+        """A copy with some fields changed."""
+        return replace(self, **changes)

@@ -1,0 +1,474 @@
+"""Progressive refinement shooting (Cohen, Chen, Wallace, Greenberg 1988) with hybrid form factors.
+
+Patches shoot their unshot radiance; element vertices (receivers) gather it through the analytic
+point-to-polygon form factor times a visibility fraction from shadow rays to stratified points on
+the patch (Wallace, Elmquist, Haines 1989; Baum, Rushmeier, Winget 1989). Everything is radiance
+(W m⁻² sr⁻¹): a receiver of reflectance ρ gains ``ρ · ΔL_patch · F`` from a patch shooting ``ΔL``.
+The three RGB bands share every form factor and every ray.
+
+A patch's form-factor row (its receivers and values) is cached, within a memory budget, so a patch
+that is shot again costs no rays.
+"""
+from dataclasses import dataclass
+import time
+
+import numpy as np
+
+from .errors import BakeCancelled
+from .formfactor import (point_polygon_form_factor, sample_polygons, stratified_unit_square,
+                         sub_corner_weights, subdivide_polygons)
+from .tolerances import TOLERANCES
+
+#: Rec. 709 luminance weights: how unshot RGB power is ranked and measured.
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+_PAIR_CHUNK = 1 << 16
+#: A pair is near-field when the receiver is closer to the patch centroid than this many patch
+#: sizes. Why: there the form factor is dominated by the part of the patch next to the receiver,
+#: so an area-uniform visibility fraction is wrong (a block's base sees the floor outside it).
+_NEAR = 1.5
+#: Near-field elements are split into sub-polygons while a sub-polygon's form factor exceeds
+#: _NEAR_SPLIT_F (at most _NEAR_DEPTH times); each leaf has one shadow ray and shoots the unshot
+#: radiance interpolated from its element's corners, so light next to a discontinuity (a block's
+#: base) is neither averaged away nor lost to a single unlucky ray.
+_NEAR_SPLIT_F = 0.01
+_NEAR_DEPTH = 6
+_UNIT_QUAD = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+_UNIT_TRI = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+
+
+def _map_param(parent, is_quad, local, shared=False):
+    """Map local coordinates into parent polygons (bilinear for quads, affine for triangles).
+
+    parent : (n, 4, d) corners; local : (n, m, 2) per parent, or with ``shared`` a template
+    (m, ..., 2) for every parent. Returns (n, m, d) or (n, m, ..., d).
+    """
+    if shared:
+        lo = local[None]
+        extra = (slice(None),) + (None,) * (local.ndim - 1)
+    else:
+        lo = local
+        extra = (slice(None), None)
+    c = [parent[:, i][extra] for i in range(4)]
+    u = lo[..., 0:1]
+    v = lo[..., 1:2]
+    quad = (1 - u) * (1 - v) * c[0] + u * (1 - v) * c[1] + u * v * c[2] + (1 - u) * v * c[3]
+    tri = c[0] + u * (c[1] - c[0]) + v * (c[2] - c[0])
+    mask = is_quad.reshape((-1,) + (1,) * (quad.ndim - 1))
+    return np.where(mask, quad, tri)
+
+
+def _child_templates():
+    from .formfactor import _sub_templates
+    return _sub_templates(2)
+
+
+_CHILD_TEMPLATES = _child_templates()
+
+
+@dataclass(frozen=True)
+class Solution:
+    """Radiance at every receiver and the solve's statistics.
+
+    Attributes
+    ----------
+    receiver_radiance : (R, 3) float64 — exitant radiance, including emission and ambient
+    unshot_fraction : float — unshot power left / power that stays in the scene (luminance):
+        power first emitted minus what shots sent out of the scene (a wall's outer side, a window)
+    escaped_fraction : float — power that left the scene / power first emitted
+    ambient : (3,) float64 — the ambient radiance added for what was left unshot
+    shots : int — patches shot
+    steps : int — shooting steps (batches)
+    rows_computed : int — form-factor rows computed (the rest came from the cache)
+    seconds_form_factors : float — time spent computing rows (rays included)
+    """
+
+    receiver_radiance: np.ndarray
+    unshot_fraction: float
+    escaped_fraction: float
+    ambient: np.ndarray
+    shots: int
+    steps: int
+    rows_computed: int
+    seconds_form_factors: float
+
+
+class _Rows:
+    """Form-factor rows of patches, computed in batches and cached within a byte budget."""
+
+    def __init__(self, h, caster, settings, tol, rng):
+        self.h = h
+        self.caster = caster
+        self.settings = settings
+        self.tol = tol
+        self.rng = rng
+        self.cache = {}
+        self.bytes = 0
+        self.budget = settings.form_factor_cache_mb * 2 ** 20
+        self.computed = 0
+        self.seconds = 0.0
+        self.offset = tol.ray_offset * h.diagonal
+        self.eps = tol.plane_epsilon * h.diagonal
+        # Receiver data used for every row.
+        self.r_point = h.receiver_point
+        self.r_normal = h.receiver_normal
+        self.r_origin = h.receiver_point + h.receiver_normal * self.offset
+        self.r_ndotp = np.einsum("ij,ij->i", h.receiver_normal, h.receiver_point)
+        self.element_polygon = h.receiver_position[h.element_vertices]       # (E, 4, 3)
+        self.patch_order = np.argsort(h.element_patch, kind="stable")
+        self.patch_start = np.searchsorted(h.element_patch[self.patch_order],
+                                           np.arange(h.n_patches + 1))
+        ratio = (h.patch_size / h.patch_size_target) ** 2
+        self.samples = np.clip(np.round(settings.visibility_samples * ratio), 1,
+                               settings.visibility_samples).astype(np.int64)
+
+    def get(self, patches):
+        missing = [p for p in patches if p not in self.cache]
+        fresh = self._compute(np.array(missing, np.int64)) if missing else {}
+        out = []
+        for p in patches:
+            row = self.cache.get(p) or fresh[p]
+            out.append(row)
+        return out
+
+    def _expand(self, shooters, s_loc):
+        """(pair, element) entries for pairs: every element of each pair's patch."""
+        patches = shooters[s_loc]
+        counts = self.patch_start[patches + 1] - self.patch_start[patches]
+        pair = np.repeat(np.arange(len(s_loc)), counts)
+        offs = np.arange(len(pair)) - np.repeat(np.cumsum(counts) - counts, counts)
+        elem = self.patch_order[np.repeat(self.patch_start[patches], counts) + offs]
+        return pair, elem, counts
+
+    def _trace_elements(self, n_s, r_idx, s_loc, pair, elem, per_elem):
+        """Cast ``per_elem`` stratified rays from each pair's receiver into each element entry.
+
+        Returns per entry: visible rays, rays, Σ w·visible and Σ w, with w the point-to-point
+        kernel cosθr·cosθs/r² of each ray (a ratio estimator of the occluded form factor).
+        """
+        h = self.h
+        k = int(per_elem)
+        n = len(pair)
+        rr = r_idx[pair]
+        base = stratified_unit_square(k, self.rng)
+        uv = (base[None] + self.rng.random((n, 1, 2))) % 1.0
+        pts = sample_polygons(self.element_polygon[elem], h.element_nverts[elem] == 4, uv)
+        ns = n_s[s_loc[pair]]
+        tgt = (pts + ns[:, None, :] * self.offset).reshape(-1, 3)
+        org = np.repeat(self.r_origin[rr], k, axis=0)
+        seen = self.caster.visible(org, tgt)
+        d = tgt - org
+        nr = np.repeat(self.r_normal[rr], k, axis=0)
+        w = (np.maximum(np.einsum("ij,ij->i", d, nr), 0.0)
+             * np.maximum(-np.einsum("ij,ij->i", d, np.repeat(ns, k, axis=0)), 0.0)
+             / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300) ** 2)
+        return (seen.reshape(n, k).sum(axis=1), np.full(n, float(k)),
+                (w * seen).reshape(n, k).sum(axis=1), w.reshape(n, k).sum(axis=1))
+
+    def _near_field(self, shooters, n_s, r_idx, s_loc):
+        """Near pairs at element level, with adaptive sub-polygons.
+
+        Each element of a near patch is split into sub-polygons; those whose analytic form
+        factor exceeds ``_NEAR_SPLIT_F`` are split again (up to ``_NEAR_DEPTH`` times), so the
+        part of the element right next to the receiver — a sliver in front of a block standing on
+        the floor, which holds half of the receiver's hemisphere — is resolved by its own ray.
+        Every leaf shoots the unshot radiance interpolated from its element's corners.
+
+        Returns (pair index (n,), element (n,), corner coefficients (n, 4)): the pair gathers
+        Σ_c coeff_c · ΔL(element corner c).
+        """
+        h = self.h
+        pair, elem, _ = self._expand(shooters, s_loc)
+        if len(pair) == 0:
+            return pair, elem, np.zeros((0, 4))
+        quad_child, tri_child = _CHILD_TEMPLATES
+        is_q_entry = h.element_nverts[elem] == 4
+        # Leaves: entry index and parameter-space corners (quads: (u, v); triangles: (a, b)).
+        entry = np.arange(len(pair))
+        param = np.where(is_q_entry[:, None, None], _UNIT_QUAD[None], _UNIT_TRI[None])
+        coeff = np.zeros((len(pair), 4))
+        for depth in range(_NEAR_DEPTH + 1):
+            is_q = is_q_entry[entry]
+            world = _map_param(self.element_polygon[elem[entry]], is_q, param)
+            rr = r_idx[pair[entry]]
+            fk = np.empty(len(entry))
+            for a0 in range(0, len(entry), _PAIR_CHUNK):
+                b0 = min(a0 + _PAIR_CHUNK, len(entry))
+                fk[a0:b0] = point_polygon_form_factor(self.r_point[rr[a0:b0]], self.r_normal[rr[a0:b0]],
+                                                      world[a0:b0])
+            split = (fk > _NEAR_SPLIT_F) & (depth < _NEAR_DEPTH)
+            leaf = np.flatnonzero(~split & (fk > 0))
+            if len(leaf):
+                # The form factor counts only the part of a leaf in front of the receiver's tangent
+                # plane (a floor leaf half under the block face a receiver sits on), so the shadow
+                # ray must aim there: the first of 4 candidates in front, else the leaf's highest
+                # corner.
+                uv = self.rng.random((len(leaf), 4, 2))
+                cand = sample_polygons(world[leaf], is_q[leaf], uv)               # (n, 4, 3)
+                pr = self.r_point[rr[leaf]]
+                nr = self.r_normal[rr[leaf]]
+                height = np.einsum("nkj,nj->nk", cand - pr[:, None], nr)
+                front = height > self.eps
+                pick = np.argmax(front, axis=1)
+                tgt = cand[np.arange(len(leaf)), pick]
+                none = ~front.any(axis=1)
+                if none.any():
+                    corners = world[leaf][none]
+                    hc = np.einsum("nkj,nj->nk", corners - pr[none][:, None], nr[none])
+                    tgt[none] = corners[np.arange(none.sum()), np.argmax(hc, axis=1)]
+                tgt = tgt + n_s[s_loc[pair[entry[leaf]]]] * self.offset
+                seen = self.caster.visible(self.r_origin[rr[leaf]], tgt)
+                centre = np.where(is_q[leaf, None], param[leaf].mean(axis=1), param[leaf, :3].mean(axis=1))
+                u, v = centre[:, 0], centre[:, 1]
+                wq = np.stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v], axis=1)
+                wt = np.stack([1 - u - v, u, v, np.zeros_like(u)], axis=1)
+                wgt = np.where(is_q[leaf, None], wq, wt) * (fk[leaf] * seen)[:, None]
+                np.add.at(coeff, entry[leaf], wgt)
+            sp = np.flatnonzero(split)
+            if len(sp) == 0:
+                break
+            # Children: 4 per split leaf, in parameter space.
+            child_q = _map_param(param[sp], np.ones(len(sp), bool), quad_child, True)  # (n, 4, 4, 2)
+            child_t = _map_param(param[sp], np.zeros(len(sp), bool), tri_child, True)
+            param = np.where(is_q[sp, None, None, None], child_q, child_t).reshape(-1, 4, 2)
+            entry = np.repeat(entry[sp], 4)
+        keep = np.flatnonzero(coeff.sum(axis=1) > 0)
+        pair, elem, coeff = pair[keep], elem[keep], coeff[keep]
+        # Interpolate only from element corners the receiver can see: a corner hidden from it lies
+        # across a discontinuity (a floor element running under a block: seen from outside, its
+        # corners under the block are hidden; seen from inside the block, its lit corners are).
+        if len(pair):
+            poly = self.element_polygon[elem]                                   # (n, 4, 3)
+            nv = h.element_nverts[elem]
+            centre = np.where((nv == 4)[:, None], poly.mean(axis=1), poly[:, :3].mean(axis=1))
+            pts = poly + 0.01 * (centre[:, None] - poly)
+            pts = pts + n_s[s_loc[pair]][:, None, :] * self.offset
+            org = np.repeat(self.r_origin[r_idx[pair]], 4, axis=0)
+            seen = self.caster.visible(org, pts.reshape(-1, 3)).reshape(-1, 4)
+            seen[nv == 3, 3] = False
+            total = coeff.sum(axis=1)
+            masked = coeff * seen
+            # Corner weights of the visible corners, rescaled to carry the whole form factor.
+            vis_w = np.where(seen, 1.0, 0.0)
+            wsum = masked.sum(axis=1)
+            coeff = np.where((wsum > 0)[:, None], masked * (total / np.where(wsum > 0, wsum, 1.0))[:, None],
+                             np.where((vis_w.sum(axis=1) > 0)[:, None],
+                                      vis_w * (total / np.maximum(vis_w.sum(axis=1), 1))[:, None], 0.0))
+            keep = coeff.sum(axis=1) > 0
+            pair, elem, coeff = pair[keep], elem[keep], coeff[keep]
+        return pair, elem, coeff
+
+    def _compute(self, shooters):
+        t0 = time.perf_counter()
+        h = self.h
+        poly = h.patch_polygon[shooters]                       # (s, 4, 3)
+        n_s = h.patch_normal[shooters]                          # (s, 3)
+        # Receiver in front of the shooter's side; shooter partly in front of the receiver.
+        d_front = self.r_point @ n_s.T - np.einsum("sj,sj->s", n_s, poly[:, 0])[None, :]
+        ndv = np.einsum("rj,skj->rsk", self.r_normal, poly)
+        d_back = ndv.max(axis=2) - self.r_ndotp[:, None]
+        r_idx, s_loc = np.nonzero((d_front > self.eps) & (d_back > self.eps))
+        order = np.argsort(s_loc, kind="stable")
+        r_idx, s_loc = r_idx[order], s_loc[order]
+
+        f = np.empty(len(r_idx))
+        for a in range(0, len(r_idx), _PAIR_CHUNK):
+            b = min(a + _PAIR_CHUNK, len(r_idx))
+            f[a:b] = point_polygon_form_factor(self.r_point[r_idx[a:b]], self.r_normal[r_idx[a:b]],
+                                               poly[s_loc[a:b]])
+        keep = f > 0
+        r_idx, s_loc, f = r_idx[keep], s_loc[keep], f[keep]
+
+        # Visibility, adaptively: a first pass of up to 4 stratified rays per pair; pairs whose rays
+        # disagree (a shadow boundary) get the shooter's full count of stratified rays on top.
+        # Patterns are rotated per pair (Cranley-Patterson) so they do not alias into bands.
+        k_full = self.samples[shooters]
+        centroid = np.where(h.patch_is_quad[shooters, None], poly.mean(axis=1),
+                            poly[:, :3].mean(axis=1))
+        dist = np.linalg.norm(self.r_point[r_idx] - centroid[s_loc], axis=1)
+        near = dist < _NEAR * h.patch_size[shooters][s_loc]
+        # Far field, stratified by the patch's elements: one ray per element first; pairs whose
+        # rays disagree (a shadow boundary) get the shooter's full count on top. Each element then
+        # carries its share of the occluded form factor, so it shoots its own radiance — a patch
+        # that runs under an object does not shoot its lit part's light from under the object.
+        far = np.flatnonzero(~near)
+        f_pair = f_elem = np.zeros(0, np.int64)
+        f_val = np.zeros(0)
+        if len(far):
+            pair, elem, counts = self._expand(shooters, s_loc[far])
+            hits, n_rays, seen_w, weight = self._trace_elements(n_s, r_idx[far], s_loc[far],
+                                                                pair, elem, 1)
+            p_hits = np.bincount(pair, hits, minlength=len(far))
+            p_rays = np.bincount(pair, n_rays, minlength=len(far))
+            k_more = np.maximum(2, -(-k_full[s_loc[far]] // np.maximum(counts, 1)))
+            partial = (p_hits > 0) & (p_hits < p_rays) & (k_full[s_loc[far]] > counts)
+            if partial.any():
+                sel = np.flatnonzero(partial[pair])
+                for kk in np.unique(k_more[partial]):
+                    sub = sel[k_more[pair[sel]] == kk]
+                    mh, mn, msw, mw = self._trace_elements(n_s, r_idx[far], s_loc[far],
+                                                           pair[sub], elem[sub], kk)
+                    hits[sub] += mh
+                    n_rays[sub] += mn
+                    seen_w[sub] += msw
+                    weight[sub] += mw
+            W = np.bincount(pair, weight, minlength=len(far))
+            R_ = np.bincount(pair, n_rays, minlength=len(far))
+            share = np.where(W[pair] > 0, seen_w / np.where(W[pair] > 0, W[pair], 1.0),
+                             hits / np.maximum(R_[pair], 1))
+            val = f[far][pair] * share
+            keep = val > 0
+            f_pair, f_elem, f_val = far[pair[keep]], elem[keep], val[keep]
+        near_idx = np.flatnonzero(near)
+        n_pair, n_elem, n_val = self._near_field(shooters, n_s, r_idx[near_idx], s_loc[near_idx])
+        n_recv = r_idx[near_idx][n_pair]
+        n_shooter = s_loc[near_idx][n_pair]
+        f_shooter = s_loc[f_pair]
+        f_recv = r_idx[f_pair]
+        order = np.argsort(f_shooter, kind="stable")
+        f_shooter, f_recv, f_elem, f_val = f_shooter[order], f_recv[order], f_elem[order], f_val[order]
+        f_starts = np.searchsorted(f_shooter, np.arange(len(shooters) + 1))
+        n_starts = np.searchsorted(n_shooter, np.arange(len(shooters) + 1))
+        fresh = {}
+        for j, p in enumerate(shooters):
+            a, b = f_starts[j], f_starts[j + 1]
+            c, d = n_starts[j], n_starts[j + 1]
+            # (far receivers, far elements, far values, near receivers, near elements,
+            #  near corner coefficients (n, 4))
+            row = (f_recv[a:b].astype(np.int32), f_elem[a:b].astype(np.int32),
+                   f_val[a:b].astype(np.float32), n_recv[c:d].astype(np.int32),
+                   n_elem[c:d].astype(np.int32), n_val[c:d].astype(np.float32))
+            fresh[int(p)] = row
+            size = sum(x.nbytes for x in row)
+            if self.bytes + size <= self.budget:
+                self.cache[int(p)] = row
+                self.bytes += size
+        self.computed += len(shooters)
+        self.seconds += time.perf_counter() - t0
+        return fresh
+
+
+def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=None,
+          tol=TOLERANCES):
+    """Shoot until the unshot power falls below ``settings.unshot_threshold`` of the first.
+
+    Parameters
+    ----------
+    h : Hierarchy
+    direct_irradiance : (R, 3) float64 — irradiance from Blender lights at each receiver
+    caster : RayCaster
+    settings : BakeSettings
+    progress : callable(fraction, message) or None
+    should_cancel : callable() -> bool or None; when it returns True, :class:`BakeCancelled`
+    tol : Tolerances
+
+    Returns
+    -------
+    Solution
+    """
+    rng = np.random.default_rng(settings.seed)
+    rows = _Rows(h, caster, settings, tol, rng)
+    R, E = h.n_receivers, h.n_elements
+    ev = h.element_vertices
+    w = np.where(h.element_nverts[:, None] == 4, 0.25, np.array([[1 / 3, 1 / 3, 1 / 3, 0.0]]))
+
+    reflected = h.receiver_rho * direct_irradiance / np.pi
+    L = h.receiver_emission + reflected
+    # Unshot radiance per element corner (E, 4, 3); an element's unshot is the w-weighted mean.
+    corner_unshot = h.patch_emission[h.element_patch][:, None, :] + reflected[ev]
+    corner_unshot[h.element_nverts == 3, 3] = 0.0
+    patch_order = np.argsort(h.element_patch, kind="stable")
+    patch_start = np.searchsorted(h.element_patch[patch_order], np.arange(h.n_patches + 1))
+
+    def patch_power():
+        a = h.element_area[:, None] * np.einsum("ek,ekc->ec", w, corner_unshot)
+        return np.stack([np.bincount(h.element_patch, a[:, c], minlength=h.n_patches)
+                         for c in range(3)], axis=1)
+
+    # Receiver weights: Σ over the elements around a receiver of A_e · w — the area through which a
+    # receiver's gathered radiance re-enters as unshot power; Σ_r weight_r · F_r is the fraction
+    # of a shot that lands on surfaces (the rest escapes).
+    receiver_weight = np.bincount(ev.ravel(), (h.element_area[:, None] * w).ravel(), minlength=R)
+
+    power = patch_power()
+    total0 = float((power @ LUMINANCE).sum())
+    escaped = 0.0
+    gathered = direct_irradiance.max(axis=1) > 0     # receivers that light reaches
+    reachable = gathered | (h.receiver_emission.max(axis=1) > 0)
+    shots = steps = 0
+    t_start = time.perf_counter()
+    remaining = total0
+    log_target = np.log(settings.unshot_threshold)
+    while total0 > 0:
+        lum = power @ LUMINANCE
+        remaining = float(lum.sum())
+        if remaining <= settings.unshot_threshold * (total0 - escaped):
+            break
+        if should_cancel is not None and should_cancel():
+            raise BakeCancelled("Bake cancelled; nothing was written")
+        if shots >= settings.max_shots or time.perf_counter() - t_start > settings.max_seconds:
+            break
+        k = min(settings.shots_per_step, int((lum > 0).sum()))
+        chosen = np.argpartition(-lum, k - 1)[:k]
+        chosen = chosen[np.argsort(-lum[chosen])]
+        chosen = chosen[lum[chosen] > 0]
+        dL = power[chosen] / h.patch_area[chosen, None]
+        got = rows.get([int(p) for p in chosen])
+        # Far field: each element's mean unshot radiance; near field: interpolated per sub-polygon.
+        idx = np.concatenate([g[0] for g in got] + [g[3] for g in got])
+        far_e = np.concatenate([g[1] for g in got])
+        elem_unshot = np.einsum("ek,ekc->ec", w[far_e], corner_unshot[far_e])
+        far_w = np.concatenate([g[2].astype(np.float64) for g in got])[:, None] * elem_unshot
+        near_e = np.concatenate([g[4] for g in got])
+        near_g = np.concatenate([g[5].astype(np.float64) for g in got]).reshape(-1, 4)
+        # Interpolate over the element corners light can reach: a corner no light ever reached
+        # lies under an object (the floor under a block); the visible part of the element next to
+        # it is lit like its reachable corners, not darkened by the enclosed one.
+        live = reachable[ev[near_e]]
+        g_live = near_g * live
+        s_all, s_live = near_g.sum(axis=1), g_live.sum(axis=1)
+        near_g = np.where((s_live > 0)[:, None],
+                          g_live * (s_all / np.where(s_live > 0, s_live, 1.0))[:, None], near_g)
+        near_w = np.einsum("nk,nkc->nc", near_g, corner_unshot[near_e])
+        weights = np.concatenate([far_w, near_w])
+        for p in chosen:
+            corner_unshot[patch_order[patch_start[p]:patch_start[p + 1]]] = 0.0
+        inc = np.stack([np.bincount(idx, weights[:, c], minlength=R) for c in range(3)],
+                       axis=1).astype(np.float64)
+        # What did not land on a surface left the scene (a window, a wall's outer side).
+        shot = float((h.patch_area[chosen, None] * dL @ LUMINANCE).sum())
+        landed = float((receiver_weight @ inc) @ LUMINANCE)
+        escaped += max(0.0, shot - landed)
+        inc *= h.receiver_rho
+        L += inc
+        gathered |= inc.max(axis=1) > 0
+        reachable |= gathered
+        corner_unshot += inc[ev] * (w[:, :, None] > 0)
+        new_power = patch_power()
+        if settings.strict:
+            new_lum = float((new_power @ LUMINANCE).sum())
+            assert np.isfinite(inc).all() and (inc >= 0).all(), "negative or non-finite gather"
+            assert new_lum <= remaining * (1 + tol.invariant_slack), "unshot power rose"
+        power = new_power
+        shots += len(chosen)
+        steps += 1
+        if progress is not None:
+            kept = max(total0 - escaped, 1e-300)
+            frac = min(1.0, max(0.0, np.log(max(remaining, 1e-300) / kept) / log_target))
+            progress(frac, f"shot {shots} patches, unshot {remaining / kept:.2%}")
+
+    # Cohen's ambient term for what is left: ΣΔΦ / ΣA / (1 − ρ̄) over the surfaces light reached.
+    ambient = np.zeros(3)
+    if settings.ambient and total0 > 0:
+        active = gathered[ev].any(axis=1)
+        area = h.element_area[active].sum()
+        if area > 0:
+            rho_bar = (h.element_area[active, None] * h.patch_rho[h.element_patch[active]]).sum(0) / area
+            ambient = power.sum(axis=0) / area / np.maximum(1 - rho_bar, 1e-3)
+            L = L + np.where(gathered[:, None], h.receiver_rho * ambient[None, :], 0.0)
+    remaining = float((power @ LUMINANCE).sum())
+    if settings.strict:
+        assert np.isfinite(L).all() and (L >= 0).all()
+    kept = total0 - escaped
+    return Solution(receiver_radiance=L, unshot_fraction=remaining / kept if kept > 0 else 0.0,
+                    escaped_fraction=escaped / total0 if total0 > 0 else 0.0, ambient=ambient, shots=shots, steps=steps, rows_computed=rows.computed,
+                    seconds_form_factors=rows.seconds)

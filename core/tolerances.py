@@ -1,0 +1,35 @@
+"""Numerical tolerances, in one documented place.
+
+All lengths are relative to the scene's bounding-box diagonal (``scale``) or to an element's size,
+so a scene in millimetres and one in kilometres take the same decisions.
+"""
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    #: Ray end points are pushed off their surfaces by this fraction of the scene diagonal.
+    #: Why: Embree's tnear is fixed at 0 and coordinates are float32 (relative precision 6e-8),
+    #: so an offset a few hundred times the float spacing avoids self-hits without visible leaks.
+    ray_offset: float = 2e-5
+    #: Receiver points are moved this fraction of their element size towards the inside of their
+    #: faces. Why: a vertex on a contact edge (a wall's bottom row lies in the floor's plane) must take
+    #: the limit from inside its face, as Cycles' bake does; evaluated exactly on the edge the floor
+    #: is seen edge-on and the form factor is wrongly 0.
+    receiver_inset: float = 1e-3
+    #: A point is "in front of" a plane when its signed distance exceeds this fraction of the
+    #: scene diagonal. Why: coplanar neighbours must exchange nothing (F_ij = 0).
+    plane_epsilon: float = 1e-9
+    #: Quads whose corners leave their mean plane by more than this fraction of their size are
+    #: split into two triangles. Why: radiosity patches must be planar (see split_warped_quads).
+    max_quad_warp: float = 1e-5
+    #: Faces whose area is below this fraction of diagonal² are degenerate.
+    min_face_area: float = 1e-14
+    #: Cross products shorter than this (relative to the edge lengths) contribute nothing to
+    #: Lambert's contour sum. Why: the receiver lies on the edge's line, where the limit is 0.
+    contour_epsilon: float = 1e-12
+    #: Strict mode: fractional slack allowed on invariants (row sums ≤ 1 + eps, non-negativity).
+    invariant_slack: float = 1e-6
+
+
+TOLERANCES = Tolerances()

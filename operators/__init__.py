@@ -1,0 +1,1 @@
+"""Blender side: thin operators, the Python API, the demo scene and the data adapter."""

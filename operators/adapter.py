@@ -1,0 +1,637 @@
+"""The one adapter between Blender data and the engine: every read and every write is here.
+
+Reading: evaluated meshes (modifiers, instances, world transforms) through the depsgraph, with
+``foreach_get`` into numpy; materials from their node trees; lights and world. Writing: the
+``Radiosity`` colour attribute, the optional display material hookup and refined copies — each
+tagged so that :func:`clear` removes exactly what a bake added and restores what it changed.
+"""
+import math
+
+import bpy
+import numpy as np
+
+from ..core.errors import InvalidGeometryError, RadiosityError
+from ..core.scene import (AREA, DISK, ELLIPSE, POINT, RECTANGLE, SPOT, SQUARE, SUN, Geometry,
+                          Lights, Materials, Scene)
+
+#: Custom-property key that tags every datablock and node a bake created or changed.
+TAG = "radiosity_baker"
+#: Prefix of the nodes the display hookup adds.
+NODE_PREFIX = "RB_"
+RESULT_COLLECTION = "Radiosity Results"
+#: Fallback for materials whose nodes the exporter cannot read: the material's viewport colour
+#: (Material › Viewport Display › Color) as diffuse reflectance, no emission. Objects without any
+#: material get Cycles' default surface, a diffuse grey of 0.8.
+DEFAULT_REFLECTANCE = (0.8, 0.8, 0.8)
+_MAX_RHO = 0.999
+_GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT", "CURVES", "POINTCLOUD"}
+
+
+# --------------------------------------------------------------------------------------------
+# Materials
+# --------------------------------------------------------------------------------------------
+
+def _socket_color(node, name, notes):
+    sock = node.inputs.get(name)
+    if sock is None:
+        return np.zeros(3)
+    if sock.is_linked:
+        notes.append(f"'{name}' of {node.name} is driven by nodes (its own value is used)")
+    v = sock.default_value
+    return np.array([v[0], v[1], v[2]], np.float64)
+
+
+def _socket_float(node, name, notes, default=0.0):
+    sock = node.inputs.get(name)
+    if sock is None:
+        return default
+    if sock.is_linked:
+        notes.append(f"'{name}' of {node.name} is driven by nodes (its own value is used)")
+    return float(sock.default_value)
+
+
+def _read_shader(node, notes, depth=0):
+    """(reflectance, emission, ok) of the shader tree rooted at ``node``."""
+    if node is None or depth > 16:
+        return np.zeros(3), np.zeros(3), node is None
+    kind = node.bl_idname
+    if kind == "NodeReroute":
+        link = node.inputs[0].links[0] if node.inputs[0].is_linked else None
+        return _read_shader(link.from_node if link else None, notes, depth + 1)
+    if kind == "ShaderNodeBsdfPrincipled":
+        base = _socket_color(node, "Base Color", notes)
+        metallic = _socket_float(node, "Metallic", notes)
+        transmission = _socket_float(node, "Transmission Weight", notes)
+        rho = base * (1 - metallic) * (1 - transmission)
+        strength = _socket_float(node, "Emission Strength", notes)
+        emission = _socket_color(node, "Emission Color", notes) * strength
+        return rho, emission, True
+    if kind == "ShaderNodeBsdfDiffuse":
+        return _socket_color(node, "Color", notes), np.zeros(3), True
+    if kind == "ShaderNodeEmission":
+        return np.zeros(3), _socket_color(node, "Color", notes) * _socket_float(node, "Strength", notes), True
+    if kind in ("ShaderNodeMixShader", "ShaderNodeAddShader"):
+        shaders = [s for s in node.inputs if s.type == "SHADER"]
+        parts = []
+        for s in shaders:
+            parts.append(_read_shader(s.links[0].from_node if s.is_linked else None, notes, depth + 1))
+        if kind == "ShaderNodeAddShader":
+            return parts[0][0] + parts[1][0], parts[0][1] + parts[1][1], parts[0][2] and parts[1][2]
+        fac = _socket_float(node, "Fac", notes, 0.5)
+        fac = min(max(fac, 0.0), 1.0)
+        return ((1 - fac) * parts[0][0] + fac * parts[1][0], (1 - fac) * parts[0][1] + fac * parts[1][1],
+                parts[0][2] and parts[1][2])
+    return np.zeros(3), np.zeros(3), False
+
+
+def _active_output(tree):
+    outs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]
+    for n in outs:
+        if n.is_active_output and n.target in ("ALL", "CYCLES"):
+            return n
+    for n in outs:
+        if n.target in ("ALL", "CYCLES"):
+            return n
+    return outs[0] if outs else None
+
+
+def read_material(material):
+    """Reflectance and emitted radiance of a Blender material.
+
+    Returns
+    -------
+    reflectance : (3,) float64, emission : (3,) float64, problem : str or None
+        ``problem`` says why the material could not be read exactly (None when it could).
+    """
+    if material is None:
+        return np.array(DEFAULT_REFLECTANCE), np.zeros(3), None
+    fallback = np.array(material.diffuse_color[:3], np.float64)
+    tree = material.node_tree
+    if tree is None:  # Blender 4.2 with use_nodes off: Cycles shows the viewport colour
+        return fallback, np.zeros(3), None
+    out = _active_output(tree)
+    if out is None or not out.inputs["Surface"].is_linked:
+        return np.zeros(3), np.zeros(3), None   # no surface: black in Cycles
+    notes = []
+    rho, emission, ok = _read_shader(out.inputs["Surface"].links[0].from_node, notes)
+    if not ok:
+        return fallback, np.zeros(3), ("uses shader nodes the bake cannot read; its viewport "
+                                       "display colour is used as diffuse reflectance")
+    problem = "; ".join(dict.fromkeys(notes)) or None
+    if (rho >= 1).any():
+        problem = (problem + "; " if problem else "") + "reflectance ≥ 1 clamped to 0.999"
+    return np.clip(rho, 0.0, _MAX_RHO), np.maximum(emission, 0.0), problem
+
+
+# --------------------------------------------------------------------------------------------
+# Meshes and lights
+# --------------------------------------------------------------------------------------------
+
+def _visible(blender_object, view_layer):
+    try:
+        return blender_object.visible_get(view_layer=view_layer)
+    except TypeError:  # pragma: no cover - older signature
+        return blender_object.visible_get()
+
+
+def _mesh_arrays(mesh, matrix):
+    """World-space polygons of an evaluated mesh: quads and triangles kept, n-gons triangulated.
+
+    Returns vertices (v, 3), faces (f, 4) with −1 pads, loops (f, 4), material index (f,).
+    """
+    nv = len(mesh.vertices)
+    co = np.empty(nv * 3, np.float64)
+    mesh.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    m = np.array(matrix, np.float64)
+    world = co @ m[:3, :3].T + m[:3, 3]
+    npoly = len(mesh.polygons)
+    if npoly == 0:
+        return world, np.zeros((0, 4), np.int64), np.zeros((0, 4), np.int64), np.zeros(0, np.int32)
+    loop_start = np.empty(npoly, np.int64)
+    loop_total = np.empty(npoly, np.int64)
+    mat_index = np.empty(npoly, np.int32)
+    mesh.polygons.foreach_get("loop_start", loop_start)
+    mesh.polygons.foreach_get("loop_total", loop_total)
+    mesh.polygons.foreach_get("material_index", mat_index)
+    loop_vert = np.empty(len(mesh.loops), np.int64)
+    mesh.loops.foreach_get("vertex_index", loop_vert)
+
+    small = loop_total <= 4
+    idx = np.flatnonzero(small)
+    corner = np.arange(4)[None, :]
+    valid = corner < loop_total[idx, None]
+    loops = np.where(valid, loop_start[idx, None] + corner, -1)
+    faces_small = np.where(valid, loop_vert[np.maximum(loops, 0)], -1)
+    out_faces, out_loops, out_mat = [faces_small], [loops], [mat_index[idx]]
+    if (~small).any():
+        mesh.calc_loop_triangles()
+        nt = len(mesh.loop_triangles)
+        tri_loops = np.empty(nt * 3, np.int64)
+        tri_poly = np.empty(nt, np.int64)
+        mesh.loop_triangles.foreach_get("loops", tri_loops)
+        mesh.loop_triangles.foreach_get("polygon_index", tri_poly)
+        tri_loops = tri_loops.reshape(-1, 3)
+        big = ~small[tri_poly]
+        tl = tri_loops[big]
+        pad = -np.ones((len(tl), 1), np.int64)
+        out_loops.append(np.concatenate([tl, pad], axis=1))
+        out_faces.append(np.concatenate([loop_vert[tl], pad], axis=1))
+        out_mat.append(mat_index[tri_poly[big]])
+    faces = np.concatenate(out_faces)
+    loops = np.concatenate(out_loops)
+    mats = np.concatenate(out_mat)
+    if np.linalg.det(m[:3, :3]) < 0:  # a mirroring transform flips the winding: restore it
+        faces = faces.copy()
+        loops = loops.copy()
+        quad = faces[:, 3] >= 0
+        faces[quad] = faces[quad][:, [0, 3, 2, 1]]
+        loops[quad] = loops[quad][:, [0, 3, 2, 1]]
+        faces[~quad, :3] = faces[~quad][:, [0, 2, 1]]
+        loops[~quad, :3] = loops[~quad][:, [0, 2, 1]]
+    return world, faces, loops, mats
+
+
+def _light_record(blender_object, matrix, warnings):
+    light = blender_object.data
+    m = np.array(matrix, np.float64)
+    power = np.array(light.color[:3], np.float64) * float(light.energy)
+    if getattr(light, "use_temperature", False):
+        power = power * np.array(light.temperature_color[:3], np.float64)
+    power = power * 2.0 ** float(getattr(light, "exposure", 0.0))
+    axis_u, axis_v, axis_w = m[:3, 0], m[:3, 1], m[:3, 2]
+    direction = -axis_w / max(np.linalg.norm(axis_w), 1e-300)
+    rec = dict(names=blender_object.name, kind=POINT, position=m[:3, 3], direction=direction,
+               axis_u=axis_u, axis_v=axis_v, power=power, radius=0.0, spot_size=0.0,
+               spot_blend=0.0, shape=SQUARE, size_u=0.0, size_v=0.0, soft_falloff=0.0)
+    normalized = getattr(light, "normalize", True)
+    if light.type in ("POINT", "SPOT"):
+        rec["kind"] = POINT if light.type == "POINT" else SPOT
+        rec["radius"] = float(light.shadow_soft_size)
+        rec["soft_falloff"] = float(getattr(light, "use_soft_falloff", False))
+        if not normalized:
+            rec["power"] = power * 4.0       # unnormalized: intensity Φ/π instead of Φ/(4π)
+        if light.type == "SPOT":
+            rec["spot_size"] = float(light.spot_size)
+            rec["spot_blend"] = float(light.spot_blend)
+            if getattr(light, "use_square", False):
+                warnings.append(f"Light '{blender_object.name}': square spots are baked as round")
+    elif light.type == "SUN":
+        rec["kind"] = SUN
+        rec["radius"] = float(light.angle)
+        if not normalized and light.angle > 0:
+            rec["power"] = power * math.pi * math.sin(light.angle / 2) ** 2
+    elif light.type == "AREA":
+        rec["kind"] = AREA
+        shape = {"SQUARE": SQUARE, "RECTANGLE": RECTANGLE, "DISK": DISK, "ELLIPSE": ELLIPSE}[light.shape]
+        rec["shape"] = shape
+        rec["size_u"] = float(light.size)
+        rec["size_v"] = float(light.size_y if shape in (RECTANGLE, ELLIPSE) else light.size)
+        if not normalized:
+            area = rec["size_u"] * rec["size_v"] * np.linalg.norm(axis_u) * np.linalg.norm(axis_v)
+            rec["power"] = power * area * (math.pi / 4 if shape in (DISK, ELLIPSE) else 1.0)
+        if light.spread < math.pi - 1e-6:
+            warnings.append(f"Light '{blender_object.name}': spread below 180° is baked as 180°")
+        rec["axis_u"] = axis_u
+        rec["axis_v"] = axis_v
+    if light.node_tree is not None and getattr(light, "use_nodes", False):
+        warnings.append(f"Light '{blender_object.name}': light nodes are ignored (colour × power used)")
+    return rec
+
+
+def _world_warning(scene):
+    world = scene.world
+    if world is None:
+        return None
+    strength = np.array(world.color[:3])
+    tree = world.node_tree if getattr(world, "use_nodes", True) else None
+    if tree is not None:
+        outs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputWorld"]
+        out = next((n for n in outs if n.is_active_output), outs[0] if outs else None)
+        if out is None or not out.inputs["Surface"].is_linked:
+            return None
+        node = out.inputs["Surface"].links[0].from_node
+        if node.bl_idname == "ShaderNodeBackground":
+            c = node.inputs["Color"]
+            s = node.inputs["Strength"]
+            if not c.is_linked and not s.is_linked:
+                strength = np.array(c.default_value[:3]) * s.default_value
+            else:
+                strength = np.ones(3)
+        else:
+            strength = np.ones(3)
+    if (strength > 0).any():
+        return (f"World '{world.name}' is not black: world light is not yet included in the bake "
+                "(set its strength to 0 to compare with Cycles)")
+    return None
+
+
+class Export:
+    """What :func:`export_scene` read: the core scene plus the Blender objects behind it.
+
+    Attributes
+    ----------
+    scene : core Scene
+    targets : list of (object_index, bpy.types.Object) — objects whose results can be written
+        (real mesh objects whose evaluated topology matches their mesh)
+    """
+
+    def __init__(self, scene, targets, object_refs):
+        self.scene = scene
+        self.targets = targets
+        self.object_refs = object_refs
+
+
+def export_scene(context, selected_only=False):
+    """Read the evaluated scene into core arrays.
+
+    Every visible, render-enabled geometry object is evaluated through the depsgraph (modifiers,
+    instanced collections, world transforms) and takes part in the lighting; lights likewise.
+    With ``selected_only`` only the selected objects receive results (the targets).
+    """
+    scene = context.scene
+    view_layer = context.view_layer
+    depsgraph = context.evaluated_depsgraph_get()  # a bpy.types.Context or api._Context
+    warnings = []
+    mat_index = {}
+    mat_rows = []
+    problems = {}
+
+    def material_row(material):
+        key = material.name if material is not None else None
+        if key not in mat_index:
+            rho, emission, problem = read_material(material)
+            mat_index[key] = len(mat_rows)
+            mat_rows.append((key or "(no material)", rho, emission))
+            if problem:
+                problems[key] = problem
+        return mat_index[key]
+
+    verts, faces, fobj, fmat, floops = [], [], [], [], []
+    names, refs, targets = [], [], []
+    light_recs = []
+    offset = 0
+    for inst in depsgraph.object_instances:
+        obj = inst.object
+        original = (inst.instance_object.original if inst.is_instance else obj.original)
+        owner = inst.parent.original if inst.is_instance and inst.parent else original
+        if original.hide_render or owner.hide_render:
+            continue
+        if not inst.is_instance and not _visible(original, view_layer):
+            continue
+        if inst.is_instance and not _visible(owner, view_layer):
+            continue
+        if obj.type == "LIGHT":
+            light_recs.append(_light_record(original, inst.matrix_world, warnings))
+            continue
+        if obj.type not in _GEOMETRY_TYPES:
+            continue
+        try:
+            mesh = obj.to_mesh()
+        except RuntimeError:
+            mesh = None
+        if mesh is None:
+            continue
+        try:
+            v, f, loops, mi = _mesh_arrays(mesh, inst.matrix_world)
+            slots = [s.material for s in obj.material_slots]
+        finally:
+            obj.to_mesh_clear()
+        if len(f) == 0:
+            continue
+        k = len(names)
+        names.append(original.name if not inst.is_instance else f"{owner.name}/{original.name}")
+        refs.append(original)
+        rows = np.array([material_row(s) for s in slots] or [material_row(None)], np.int32)
+        fmat.append(rows[np.clip(mi, 0, len(rows) - 1)])
+        verts.append(v)
+        faces.append(np.where(f >= 0, f + offset, -1))
+        fobj.append(np.full(len(f), k, np.int32))
+        floops.append(loops)
+        offset += len(v)
+        wanted = not selected_only or original.select_get(view_layer=view_layer)
+        if (wanted and not inst.is_instance and original.type == "MESH"
+                and len(original.data.loops) == len(mesh_loops_of(original, depsgraph))):
+            targets.append((k, original))
+        elif wanted and not inst.is_instance and original.type == "MESH":
+            warnings.append(f"Object '{original.name}': its modifiers change its topology, so its "
+                            "result can only be written to a refined copy (it still takes part "
+                            "in the lighting)")
+
+    if problems:
+        for key, why in problems.items():
+            warnings.append(f"Material '{key}' {why}")
+    world_note = _world_warning(scene)
+    if world_note:
+        warnings.append(world_note)
+    if not verts:
+        raise InvalidGeometryError(
+            "Nothing to bake: no visible, render-enabled mesh object with faces in the scene")
+    if selected_only and not targets:
+        raise InvalidGeometryError("Nothing to bake: no visible, render-enabled mesh object is "
+                                   "selected (or 'Selected only' is on)")
+    geometry = Geometry(np.concatenate(verts), np.concatenate(faces), np.concatenate(fobj),
+                        np.concatenate(fmat), np.concatenate(floops), tuple(names))
+    materials = Materials(tuple(r[0] for r in mat_rows), np.array([r[1] for r in mat_rows]),
+                          np.array([r[2] for r in mat_rows]))
+    lights = Lights.concat(light_recs)
+    return Export(Scene(geometry, materials, lights, tuple(warnings)), targets, refs)
+
+
+def mesh_loops_of(blender_object, depsgraph):
+    """Loops of the evaluated mesh (to compare topology with the original mesh)."""
+    evaluated = blender_object.evaluated_get(depsgraph)
+    return evaluated.data.loops if evaluated.type == "MESH" else []
+
+
+# --------------------------------------------------------------------------------------------
+# Write-back
+# --------------------------------------------------------------------------------------------
+
+def _name_taken(mesh, name):
+    return name in mesh.attributes or name in mesh.uv_layers
+
+
+def _ours(mesh, name):
+    tag = mesh.get(TAG)
+    return tag is not None and tag.get("attribute") == name
+
+
+def check_writable(export, attribute_name, refined_copy):
+    """Refuse before anything is written if a target's name clash would overwrite user data."""
+    if refined_copy:
+        return
+    for _, obj in export.targets:
+        mesh = obj.data
+        if mesh.library is not None:
+            raise RadiosityError(f"Object '{obj.name}': its mesh '{mesh.name}' is linked from a "
+                                 "library and cannot be written; make it local or use 'Refined copy'")
+        if _name_taken(mesh, attribute_name) and not _ours(mesh, attribute_name):
+            raise RadiosityError(
+                f"Object '{obj.name}': mesh '{mesh.name}' already has an attribute or UV map named "
+                f"'{attribute_name}' that Radiosity Baker did not create; rename it or choose "
+                "another output name. Nothing was baked")
+
+
+def _corner_colors(result, k, n_loops):
+    """RGBA per loop of object k from the result's per-corner radiance."""
+    geo = result.scene.geometry
+    sel = np.flatnonzero(geo.face_object == k)
+    loops = geo.face_loops[sel]
+    rad = result.corner_radiance[sel]
+    rgba = np.zeros((n_loops, 4), np.float32)
+    rgba[:, 3] = 1.0
+    ok = loops >= 0
+    rgba[loops[ok], :3] = rad[ok]
+    return rgba
+
+
+def write_attributes(export, result, attribute_name):
+    """Write the per-corner result as a FLOAT_COLOR attribute on every target mesh.
+
+    Returns the names of the objects written and notes for the report.
+    """
+    written, notes = [], []
+    meshes_done = {}
+    for k, obj in export.targets:
+        mesh = obj.data
+        if mesh.name in meshes_done:
+            notes.append(f"Object '{obj.name}' shares mesh '{mesh.name}' with "
+                         f"'{meshes_done[mesh.name]}': the attribute shows that object's light")
+            continue
+        rgba = _corner_colors(result, k, len(mesh.loops))
+        tag = dict(mesh.get(TAG, {}))
+        attrs = mesh.color_attributes
+        if "previous_active" not in tag:
+            tag["previous_active"] = attrs.active_color_name or ""
+            render = attrs.render_color_index
+            tag["previous_render"] = (attrs[render].name if 0 <= render < len(attrs) else "")
+        attr = attrs.get(attribute_name)
+        if attr is not None and (attr.domain != "CORNER" or attr.data_type != "FLOAT_COLOR"):
+            attrs.remove(attr)
+            attr = None
+        if attr is None:
+            attr = attrs.new(attribute_name, "FLOAT_COLOR", "CORNER")
+        attr.data.foreach_set("color", rgba.ravel())
+        attrs.active_color = attr
+        attrs.render_color_index = [a.name for a in attrs].index(attr.name)
+        tag["attribute"] = attribute_name
+        mesh[TAG] = tag
+        mesh.update()
+        meshes_done[mesh.name] = obj.name
+        written.append(obj.name)
+    return written, notes
+
+
+def write_refined_copies(export, result, attribute_name, context):
+    """New mesh objects at element resolution, in a 'Radiosity Results' collection."""
+    h = result.hierarchy
+    geo = result.scene.geometry
+    coll = bpy.data.collections.get(RESULT_COLLECTION)
+    if coll is None:
+        coll = bpy.data.collections.new(RESULT_COLLECTION)
+        coll[TAG] = {"created": True}
+        context.scene.collection.children.link(coll)
+    E0 = h.n_elements // 2
+    written = []
+    for k, name in enumerate(geo.object_names):
+        faces = np.flatnonzero(geo.face_object == k)
+        if len(faces) == 0:
+            continue
+        elems = []
+        for f in faces:
+            a, b = h.face_elements[f], h.face_elements[f + 1]
+            ids = np.arange(a, b) + (E0 if result.face_side[f] else 0)
+            elems.append(ids)
+        elems = np.concatenate(elems)
+        ev = h.element_vertices[elems]
+        nv = h.element_nverts[elems]
+        used, inverse = np.unique(ev, return_inverse=True)
+        inverse = inverse.reshape(ev.shape)
+        positions = h.receiver_position[used]
+        loop_total = nv.astype(np.int64)
+        loop_start = np.concatenate([[0], np.cumsum(loop_total)[:-1]])
+        corner_mask = np.arange(4)[None, :] < nv[:, None]
+        loop_vertex = inverse[corner_mask]
+        mesh = bpy.data.meshes.new(f"{name}_radiosity")
+        mesh.vertices.add(len(positions))
+        mesh.vertices.foreach_set("co", positions.ravel())
+        mesh.loops.add(len(loop_vertex))
+        mesh.loops.foreach_set("vertex_index", loop_vertex)
+        mesh.polygons.add(len(elems))
+        mesh.polygons.foreach_set("loop_start", loop_start)
+        # Materials: reuse the source object's materials when it is a real object.
+        source = export.object_refs[k]
+        mat_of_face = np.zeros(len(elems), np.int32)
+        if source is not None and source.type == "MESH" and source.material_slots:
+            for slot in source.material_slots:
+                mesh.materials.append(slot.material)
+            src_index = {m: i for i, m in enumerate(result.scene.materials.names)}
+            slot_names = [s.material.name if s.material else "(no material)" for s in source.material_slots]
+            face_mat = geo.face_material[np.repeat(faces, [h.face_elements[f + 1] - h.face_elements[f] for f in faces])]
+            names_of = np.array(result.scene.materials.names, dtype=object)[face_mat]
+            lookup = {n: i for i, n in enumerate(slot_names)}
+            mat_of_face = np.array([lookup.get(n, 0) for n in names_of], np.int32)
+            del src_index
+        mesh.polygons.foreach_set("material_index", mat_of_face)
+        mesh.update(calc_edges=True)
+        mesh.validate(verbose=False)
+        rgba = np.zeros((len(loop_vertex), 4), np.float32)
+        rgba[:, 3] = 1
+        rgba[:, :3] = result.solution.receiver_radiance[ev[corner_mask]]
+        attr = mesh.color_attributes.new(attribute_name, "FLOAT_COLOR", "CORNER")
+        attr.data.foreach_set("color", rgba.ravel())
+        mesh.color_attributes.active_color = attr
+        mesh[TAG] = {"attribute": attribute_name, "created": True}
+        obj = bpy.data.objects.new(f"{name}_radiosity", mesh)
+        obj[TAG] = {"created": True, "source": name}
+        coll.objects.link(obj)
+        written.append(obj.name)
+    return written
+
+
+def hook_materials(objects, attribute_name):
+    """Add Attribute → Emission → (new, active) Material Output to the objects' materials.
+
+    The original output stays in the tree, inactive; :func:`clear` removes the added nodes and
+    makes it active again. Objects without a material get a display material the bake creates.
+    """
+    done = set()
+    for obj in objects:
+        if not obj.material_slots:
+            mat = bpy.data.materials.get("RB Radiosity Display") or bpy.data.materials.new("RB Radiosity Display")
+            mat[TAG] = {"created": True}
+            obj.data.materials.append(mat)
+            obj.data[TAG] = dict(obj.data.get(TAG, {}), added_material=mat.name)
+        for slot in obj.material_slots:
+            mat = slot.material
+            if mat is None or mat.name in done or mat.library is not None:
+                continue
+            done.add(mat.name)
+            if mat.node_tree is None:
+                mat.use_nodes = True
+            tree = mat.node_tree
+            if any(n.name.startswith(NODE_PREFIX) for n in tree.nodes):
+                continue
+            previous = _active_output(tree)
+            attr = tree.nodes.new("ShaderNodeAttribute")
+            attr.name = attr.label = NODE_PREFIX + "Attribute"
+            attr.attribute_name = attribute_name
+            emit = tree.nodes.new("ShaderNodeEmission")
+            emit.name = emit.label = NODE_PREFIX + "Emission"
+            out = tree.nodes.new("ShaderNodeOutputMaterial")
+            out.name = out.label = NODE_PREFIX + "Output"
+            out.target = "ALL"
+            x = (previous.location.x if previous else 300) + 250
+            attr.location = (x, 300)
+            emit.location = (x + 200, 300)
+            out.location = (x + 400, 300)
+            tree.links.new(attr.outputs["Color"], emit.inputs["Color"])
+            tree.links.new(emit.outputs["Emission"], out.inputs["Surface"])
+            out.is_active_output = True
+            tag = dict(mat.get(TAG, {}))
+            tag["previous_output"] = previous.name if previous else ""
+            mat[TAG] = tag
+    return sorted(done)
+
+
+def clear(scene):
+    """Remove everything bakes added to objects of ``scene``; restore what they changed.
+
+    Returns the number of datablocks cleaned.
+    """
+    cleaned = 0
+    coll = bpy.data.collections.get(RESULT_COLLECTION)
+    for obj in list(scene.objects):
+        if TAG in obj and obj[TAG].get("created"):
+            mesh = obj.data
+            bpy.data.objects.remove(obj)
+            if mesh is not None and mesh.users == 0:
+                bpy.data.meshes.remove(mesh)
+            cleaned += 1
+    if coll is not None and TAG in coll and not coll.objects:
+        bpy.data.collections.remove(coll)
+    for obj in scene.objects:
+        if obj.type != "MESH":
+            continue
+        mesh = obj.data
+        tag = mesh.get(TAG)
+        if tag is None:
+            continue
+        tag = dict(tag)
+        name = tag.get("attribute")
+        attrs = mesh.color_attributes
+        if name and name in attrs:
+            attrs.remove(attrs[name])
+        prev = tag.get("previous_active", "")
+        if prev and prev in attrs:
+            attrs.active_color = attrs[prev]
+        prev_render = tag.get("previous_render", "")
+        if prev_render and prev_render in attrs:
+            attrs.render_color_index = [a.name for a in attrs].index(prev_render)
+        added = tag.get("added_material")
+        if added:
+            idx = [m.name if m else None for m in mesh.materials].index(added) \
+                if added in [m.name if m else None for m in mesh.materials] else -1
+            if idx >= 0:
+                mesh.materials.pop(index=idx)
+        del mesh[TAG]
+        cleaned += 1
+    for mat in list(bpy.data.materials):
+        tag = mat.get(TAG)
+        if tag is None:
+            continue
+        if tag.get("created"):
+            if mat.users == 0:
+                bpy.data.materials.remove(mat)
+            continue
+        tree = mat.node_tree
+        if tree is not None:
+            for n in [n for n in tree.nodes if n.name.startswith(NODE_PREFIX)]:
+                tree.nodes.remove(n)
+            prev = tree.nodes.get(tag.get("previous_output", ""))
+            if prev is not None:
+                prev.is_active_output = True
+        del mat[TAG]
+        cleaned += 1
+    return cleaned

@@ -1,0 +1,97 @@
+"""Built-in demo scenes as Blender objects (the Cornell box), and a render of a baked scene."""
+import math
+
+import bpy
+import numpy as np
+
+from ..core import demo_scenes
+
+
+def new_material(name, reflectance, emission=(0.0, 0.0, 0.0), strength=1.0):
+    """A Diffuse BSDF material, or an Emission one where ``emission`` is non-zero."""
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:  # Blender 4.2
+        mat.use_nodes = True
+    tree = mat.node_tree
+    tree.nodes.clear()
+    out = tree.nodes.new("ShaderNodeOutputMaterial")
+    if max(emission) > 0:
+        node = tree.nodes.new("ShaderNodeEmission")
+        node.inputs["Color"].default_value = (*emission, 1.0)
+        node.inputs["Strength"].default_value = strength
+        tree.links.new(node.outputs["Emission"], out.inputs["Surface"])
+    else:
+        node = tree.nodes.new("ShaderNodeBsdfDiffuse")
+        node.inputs["Color"].default_value = (*reflectance, 1.0)
+        tree.links.new(node.outputs["BSDF"], out.inputs["Surface"])
+    mat.diffuse_color = (*reflectance, 1.0)
+    return mat
+
+
+def mesh_object(name, vertices, faces, material=None, collection=None):
+    """A mesh object from (v, 3) vertices and (f, 3|4) faces (−1 pads dropped)."""
+    mesh = bpy.data.meshes.new(name)
+    polys = [[int(i) for i in f if i >= 0] for f in np.asarray(faces)]
+    mesh.from_pydata([tuple(map(float, v)) for v in vertices], [], polys)
+    mesh.update()
+    if material is not None:
+        mesh.materials.append(material)
+    obj = bpy.data.objects.new(name, mesh)
+    (collection or bpy.context.scene.collection).objects.link(obj)
+    return obj
+
+
+def build_specs(specs, materials):
+    """Blender objects for core :class:`MeshSpec` s; materials: name → (ρ, Le)."""
+    mats = {}
+    for name, (rho, emission) in materials.items():
+        # Emission radiance (17, 12, 4) as colour × strength with the colour's max at 1.
+        strength = max(emission) if max(emission) > 0 else 1.0
+        color = tuple(e / strength for e in emission)
+        mats[name] = new_material(name, rho, color, strength)
+    return [mesh_object(s.name, s.vertices, s.faces, mats[s.material]) for s in specs]
+
+
+def black_world(scene):
+    world = bpy.data.worlds.new("Black")
+    if world.node_tree is None:
+        world.use_nodes = True
+    bg = world.node_tree.nodes.get("Background")
+    if bg is not None:
+        bg.inputs["Strength"].default_value = 0.0
+    world.color = (0, 0, 0)
+    scene.world = world
+
+
+def cornell_scene(resolution=8):
+    """Replace the current file's content with the Cornell box, a camera and a black world."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    objects = build_specs(demo_scenes.cornell_box(resolution), demo_scenes.CORNELL_MATERIALS)
+    cam_data = bpy.data.cameras.new("Camera")
+    cam_data.lens_unit = "FOV"
+    cam_data.angle = math.radians(39.3077)
+    cam = bpy.data.objects.new("Camera", cam_data)
+    cam.location = (0.278, 0.8, 0.273)
+    cam.rotation_euler = (math.pi / 2, 0.0, math.pi)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    black_world(scene)
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    return objects
+
+
+def render_png(scene, filepath, resolution=512, samples=16):
+    """Render with Cycles (camera rays only: the baked light is shown, not recomputed)."""
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = samples
+    scene.cycles.use_denoising = False
+    scene.cycles.max_bounces = 0
+    scene.render.resolution_x = scene.render.resolution_y = resolution
+    scene.render.resolution_percentage = 100
+    scene.view_settings.view_transform = "Standard"
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.filepath = str(filepath)
+    bpy.ops.render.render(write_still=True, scene=scene.name)

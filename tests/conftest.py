@@ -1,0 +1,82 @@
+"""Shared fixtures: a fresh Blender file per test, helpers to read results."""
+import hashlib
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+bpy = pytest.importorskip("bpy")  # the core tests run without Blender too
+
+
+@pytest.fixture
+def fresh_blend():
+    """An empty factory-settings file with the add-on registered; unregistered afterwards."""
+    import radiosity_baker
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    radiosity_baker.register()
+    yield bpy.context.scene
+    radiosity_baker.unregister()
+
+
+def vertex_radiance(blender_object, name="Radiosity"):
+    """(n_vertices, 3): mean over each vertex's corners of a CORNER colour attribute."""
+    mesh = blender_object.data
+    attr = mesh.color_attributes[name]
+    rgba = np.zeros(len(attr.data) * 4, np.float32)
+    attr.data.foreach_get("color", rgba)
+    rgba = rgba.reshape(-1, 4)[:, :3].astype(np.float64)
+    vi = np.zeros(len(mesh.loops), np.int64)
+    mesh.loops.foreach_get("vertex_index", vi)
+    sums = np.zeros((len(mesh.vertices), 3))
+    np.add.at(sums, vi, rgba)
+    return sums / np.maximum(np.bincount(vi, minlength=len(mesh.vertices)), 1)[:, None]
+
+
+def corner_radiance(blender_object, name="Radiosity"):
+    """(n_loops, 3): a CORNER colour attribute's RGB."""
+    attr = blender_object.data.color_attributes[name]
+    rgba = np.zeros(len(attr.data) * 4, np.float32)
+    attr.data.foreach_get("color", rgba)
+    return rgba.reshape(-1, 4)[:, :3].astype(np.float64)
+
+
+def luminance(rgb):
+    return np.asarray(rgb) @ np.array([0.2126, 0.7152, 0.0722])
+
+
+def relative_rmse(ours, ref):
+    """Luminance RMSE over all samples divided by the reference's mean luminance."""
+    a, b = luminance(ours), luminance(ref)
+    return float(np.sqrt(np.mean((a - b) ** 2)) / np.mean(b))
+
+
+def blend_hash():
+    """A hash of every mesh's geometry and attributes, UV maps and material node trees."""
+    h = hashlib.sha256()
+    for mesh in sorted(bpy.data.meshes, key=lambda m: m.name):
+        h.update(mesh.name.encode())
+        co = np.zeros(len(mesh.vertices) * 3, np.float32)
+        mesh.vertices.foreach_get("co", co)
+        h.update(co.tobytes())
+        for attr in sorted(mesh.attributes, key=lambda a: a.name):
+            h.update(f"{attr.name}:{attr.domain}:{attr.data_type}".encode())
+            if attr.data_type in ("FLOAT_COLOR", "BYTE_COLOR"):
+                buf = np.zeros(len(attr.data) * 4, np.float32)
+                attr.data.foreach_get("color", buf)
+                h.update(buf.tobytes())
+        for uv in mesh.uv_layers:
+            buf = np.zeros(len(uv.data) * 2, np.float32)
+            uv.data.foreach_get("uv", buf)
+            h.update(uv.name.encode() + buf.tobytes())
+        h.update(repr(sorted(mesh.keys())).encode())
+    for mat in sorted(bpy.data.materials, key=lambda m: m.name):
+        h.update(mat.name.encode())
+        if mat.node_tree:
+            for n in sorted(mat.node_tree.nodes, key=lambda n: n.name):
+                h.update(f"{n.name}:{n.bl_idname}:{getattr(n, 'is_active_output', '')}".encode())
+        h.update(repr(sorted(mat.keys())).encode())
+    h.update(repr(sorted(o.name for o in bpy.data.objects)).encode())
+    return h.hexdigest()

@@ -1,0 +1,26 @@
+"""The Cornell box baked with default settings agrees with Cycles at every vertex."""
+import numpy as np
+import pytest
+
+from conftest import relative_rmse, vertex_radiance
+import cycles_oracle
+
+pytestmark = pytest.mark.cycles
+
+
+def test_cornell_box_matches_cycles_256spp(fresh_blend):
+    import radiosity_baker
+    from radiosity_baker.operators import demo
+
+    objects = demo.cornell_scene(resolution=8)
+    report = radiosity_baker.bake()
+    ours = {o.name: vertex_radiance(o) for o in objects}
+    ref = cycles_oracle.bake_corner_radiance(objects, samples=256)
+    names = [o.name for o in objects if o.name != "Light"]
+    a = np.concatenate([ours[n] for n in names])
+    b = np.concatenate([ref[n] for n in names])
+    err = relative_rmse(a, b)
+    per_object = {n: round(relative_rmse(ours[n], ref[n]), 4) for n in names}
+    print(f"Cornell: luminance relative RMSE {err:.4f}; per object {per_object}; {report.summary()}")
+    assert report.unshot_fraction <= 0.01
+    assert err <= 0.05, per_object
