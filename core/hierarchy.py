@@ -176,7 +176,7 @@ def _divisions(length, size):
     return np.maximum(1, np.ceil(length / size - 1e-9)).astype(np.int64)
 
 
-def build_hierarchy(scene, element_size, patch_size, tol=TOLERANCES):
+def build_hierarchy(scene, element_size, patch_size, tol=TOLERANCES, face_refine=None):
     """Subdivide every face of ``scene`` into patches and elements, both sides.
 
     Parameters
@@ -184,6 +184,9 @@ def build_hierarchy(scene, element_size, patch_size, tol=TOLERANCES):
     scene : Scene
     element_size, patch_size : float
         Largest element / patch edge in scene units.
+    face_refine : (F,) int or None
+        Per face, how many times its elements are halved again (adaptive refinement where the
+        direct light changes fast: a shadow edge crossing the face).
 
     Returns
     -------
@@ -217,6 +220,10 @@ def build_hierarchy(scene, element_size, patch_size, tol=TOLERANCES):
     pv[tri] = pu[tri]
     eu[tri] = np.maximum(eu[tri], ev[tri])
     ev[tri] = eu[tri]
+    if face_refine is not None:
+        scale = 2 ** np.asarray(face_refine, np.int64)
+        eu = eu * scale
+        ev = ev * scale
 
     # Per-group vectorised subdivision; collect per face in face order.
     face_points = [None] * n_faces       # grid points

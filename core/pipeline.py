@@ -106,6 +106,28 @@ def _choose_sides(h, radiance, mode):
     return corner, side
 
 
+def _direct(scene, h, caster, settings, tol):
+    """(R, 3) irradiance from Blender lights at every receiver of ``h``."""
+    if not len(scene.lights):
+        return np.zeros((h.n_receivers, 3))
+    rng = np.random.default_rng(settings.seed + 1)
+    return direct_irradiance(scene.lights, h.receiver_point, h.receiver_normal, caster,
+                             tol.ray_offset * h.diagonal, settings.light_samples, rng,
+                             far=10.0 * h.diagonal)
+
+
+def _sharp_faces(h, E_direct, threshold):
+    """Input faces holding an element whose corners' direct light differs by more than
+    ``threshold`` × (the element's brightest corner + 1 % of the scene's brightest)."""
+    lum = E_direct @ LUMINANCE
+    corner = lum[h.element_vertices]
+    corner = np.where(np.arange(4)[None, :] < h.element_nverts[:, None], corner, corner[:, :1])
+    spread = corner.max(axis=1) - corner.min(axis=1)
+    floor = 0.01 * lum.max() if len(lum) else 0.0
+    sharp = spread > threshold * (corner.max(axis=1) + floor)
+    return np.unique(h.element_face[sharp])
+
+
 def auto_sizes(scene: Scene, settings: BakeSettings):
     """Element and patch size in scene units: the settings', or derived from the scene size."""
     element = settings.element_size or scene.diagonal / 20.0
@@ -146,7 +168,6 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     element_size, patch_size = auto_sizes(scene, settings)
     h = build_hierarchy(scene, element_size, patch_size, tol)
     seconds["hierarchy"] = time.perf_counter() - t
-    report(0.02, f"{h.n_patches // 2} patches, {h.n_elements // 2} elements")
 
     t = time.perf_counter()
     corners = scene.geometry.corners()
@@ -156,15 +177,21 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
 
     try:
         t = time.perf_counter()
-        rng = np.random.default_rng(settings.seed + 1)
-        E_direct = np.zeros((h.n_receivers, 3))
-        if len(scene.lights):
-            E_direct = direct_irradiance(scene.lights, h.receiver_point, h.receiver_normal, caster,
-                                         tol.ray_offset * h.diagonal, settings.light_samples, rng,
-                                         far=10.0 * h.diagonal)
+        E_direct = _direct(scene, h, caster, settings, tol)
+        # Adaptive refinement where Blender lights cast sharp light: faces with an element whose
+        # corners' direct light differs a lot (a sun patch's edge) are split finer, so the edge
+        # lands on small elements and does not smear into its neighbours' indirect light.
+        refine = np.zeros(scene.geometry.n_faces, np.int64)
+        for _ in range(settings.refine_levels if len(scene.lights) else 0):
+            faces = _sharp_faces(h, E_direct, settings.refine_threshold)
+            faces = faces[refine[faces] < settings.refine_levels]
+            if len(faces) == 0:
+                break
+            refine[faces] += 1
+            h = build_hierarchy(scene, element_size, patch_size, tol, face_refine=refine)
+            E_direct = _direct(scene, h, caster, settings, tol)
         seconds["direct"] = time.perf_counter() - t
-        report(0.05, "direct light done")
-        rays_direct = caster.rays_cast
+        report(0.05, f"{h.n_patches // 2} patches, {h.n_elements // 2} elements; direct light done")
 
         t = time.perf_counter()
         sol = solve(h, E_direct, caster, settings,
@@ -175,7 +202,6 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
         rays = caster.rays_cast
     finally:
         caster.close()
-    del rays_direct
 
     if sol.unshot_fraction > settings.unshot_threshold:
         warnings.append(f"Stopped at the shot/time limit with {sol.unshot_fraction:.1%} of the power "

@@ -38,6 +38,11 @@ class BakeSettings:
         ``"FRONT"``: each face shows the side its normal points to, as Cycles' bake does;
         ``"AUTO"``: the same, except faces whose front side is unlit while the back side is lit
         (a floor with flipped normals in a closed room) show their back side.
+    refine_levels : int
+        Times a face whose elements see a sharp change of direct light (a shadow edge) may be
+        subdivided again (each time halving its elements); 0 disables adaptive refinement.
+    refine_threshold : float
+        Relative difference of direct light across an element that triggers refinement.
     skip_degenerate : bool
         Skip zero-area faces (with a warning) instead of refusing the bake.
     form_factor_cache_mb : float
@@ -60,6 +65,8 @@ class BakeSettings:
     shots_per_step: int = 16
     ambient: bool = True
     side_output: str = "AUTO"
+    refine_levels: int = 2
+    refine_threshold: float = 0.5
     skip_degenerate: bool = False
     form_factor_cache_mb: float = 512.0
     seed: int = 0
@@ -83,6 +90,10 @@ class BakeSettings:
             bad("max_seconds", "must be positive")
         if self.side_output not in SIDE_OUTPUT_MODES:
             bad("side_output", f"must be one of {', '.join(SIDE_OUTPUT_MODES)}")
+        if not 0 <= self.refine_levels <= 6:
+            bad("refine_levels", "must lie between 0 and 6")
+        if not self.refine_threshold > 0:
+            bad("refine_threshold", "must be positive")
         if self.threads < 0:
             bad("threads", "must be 0 (all cores) or positive")
 

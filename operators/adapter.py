@@ -192,6 +192,19 @@ def _mesh_arrays(mesh, matrix):
     return world, faces, loops, mats
 
 
+def _custom_light_nodes(light):
+    """Whether a light's node tree does more than the default Emission (colour 1, strength 1)."""
+    for node in light.node_tree.nodes:
+        if node.bl_idname == "ShaderNodeOutputLight":
+            continue
+        if node.bl_idname != "ShaderNodeEmission":
+            return True
+        c, s = node.inputs["Color"], node.inputs["Strength"]
+        if c.is_linked or s.is_linked or tuple(c.default_value[:3]) != (1.0, 1.0, 1.0) or s.default_value != 1.0:
+            return True
+    return False
+
+
 def _light_record(blender_object, matrix, warnings):
     light = blender_object.data
     m = np.array(matrix, np.float64)
@@ -234,7 +247,7 @@ def _light_record(blender_object, matrix, warnings):
             warnings.append(f"Light '{blender_object.name}': spread below 180° is baked as 180°")
         rec["axis_u"] = axis_u
         rec["axis_v"] = axis_v
-    if light.node_tree is not None and getattr(light, "use_nodes", False):
+    if light.node_tree is not None and getattr(light, "use_nodes", False) and _custom_light_nodes(light):
         warnings.append(f"Light '{blender_object.name}': light nodes are ignored (colour × power used)")
     return rec
 
