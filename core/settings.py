@@ -65,8 +65,8 @@ class BakeSettings:
     shots_per_step: int = 16
     ambient: bool = True
     side_output: str = "AUTO"
-    refine_levels: int = 2
-    refine_threshold: float = 0.5
+    refine_levels: int = 1
+    refine_threshold: float = 0.7
     skip_degenerate: bool = False
     form_factor_cache_mb: float = 512.0
     seed: int = 0

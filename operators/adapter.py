@@ -14,6 +14,14 @@ from ..core.errors import InvalidGeometryError, RadiosityError
 from ..core.scene import (AREA, DISK, ELLIPSE, POINT, RECTANGLE, SPOT, SQUARE, SUN, Geometry,
                           Lights, Materials, Scene)
 
+#: Blender 5.x deprecates ``use_nodes`` (node trees are always used); 4.2 still honours it.
+_NODES_ALWAYS = bpy.app.version >= (5, 0, 0)
+
+
+def _uses_nodes(idblock):
+    return idblock.node_tree is not None and (_NODES_ALWAYS or getattr(idblock, "use_nodes", False))
+
+
 #: Custom-property key that tags every datablock and node a bake created or changed.
 TAG = "radiosity_baker"
 #: Prefix of the nodes the display hookup adds.
@@ -247,7 +255,7 @@ def _light_record(blender_object, matrix, warnings):
             warnings.append(f"Light '{blender_object.name}': spread below 180° is baked as 180°")
         rec["axis_u"] = axis_u
         rec["axis_v"] = axis_v
-    if light.node_tree is not None and getattr(light, "use_nodes", False) and _custom_light_nodes(light):
+    if _uses_nodes(light) and _custom_light_nodes(light):
         warnings.append(f"Light '{blender_object.name}': light nodes are ignored (colour × power used)")
     return rec
 
@@ -257,7 +265,7 @@ def _world_warning(scene):
     if world is None:
         return None
     strength = np.array(world.color[:3])
-    tree = world.node_tree if getattr(world, "use_nodes", True) else None
+    tree = world.node_tree if _uses_nodes(world) else None
     if tree is not None:
         outs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputWorld"]
         out = next((n for n in outs if n.is_active_output), outs[0] if outs else None)
@@ -561,7 +569,7 @@ def hook_materials(objects, attribute_name):
             if mat is None or mat.name in done or mat.library is not None:
                 continue
             done.add(mat.name)
-            if mat.node_tree is None:
+            if mat.node_tree is None:   # Blender 4.2 material without nodes
                 mat.use_nodes = True
             tree = mat.node_tree
             if any(n.name.startswith(NODE_PREFIX) for n in tree.nodes):

@@ -54,7 +54,7 @@ def build_specs(specs, materials):
 
 def black_world(scene):
     world = bpy.data.worlds.new("Black")
-    if world.node_tree is None:
+    if world.node_tree is None and bpy.app.version < (5, 0, 0):
         world.use_nodes = True
     bg = world.node_tree.nodes.get("Background")
     if bg is not None:

@@ -44,7 +44,9 @@ def test_light_type_matches_cycles(fresh_blend, case):
     scenes.add_light(kind, location, rotation, **spec)
     report = radiosity_baker.bake()
     ours = np.concatenate([corner_radiance(o) for o in objects])
-    ref = cycles_oracle.bake_corner_radiance(objects, samples=128)
+    # A sun through a window lights the walls only indirectly, from a small bright patch: the
+    # reference needs more samples there to keep its own noise well below the tolerance.
+    ref = cycles_oracle.bake_corner_radiance(objects, samples=256 if case.startswith("sun") else 128)
     ref = np.concatenate([ref[o.name] for o in objects])
     err = relative_rmse(ours, ref)
     print(f"{case}: luminance relative RMSE vs Cycles {err:.4f}; {report.summary()}")

@@ -1,0 +1,233 @@
+"""The Blender side with real bpy: export, write-back, clear, bad input, options, CLI."""
+import math
+import os
+import subprocess
+import sys
+
+import bpy
+import numpy as np
+import pytest
+
+from conftest import blend_hash, corner_radiance
+import scenes
+from radiosity_baker.core.demo_scenes import closed_box, grid_quad
+from radiosity_baker.operators.demo import mesh_object, new_material
+
+
+def _furnace_objects(rho=0.9, le=1.0):
+    mat = new_material("Furnace", (rho, rho, rho))
+    # Emission and reflection together: Principled BSDF with base colour ρ and emission Le.
+    tree = mat.node_tree
+    tree.nodes.clear()
+    out = tree.nodes.new("ShaderNodeOutputMaterial")
+    bsdf = tree.nodes.new("ShaderNodeBsdfPrincipled")
+    bsdf.inputs["Base Color"].default_value = (rho, rho, rho, 1)
+    bsdf.inputs["Emission Color"].default_value = (1, 1, 1, 1)
+    bsdf.inputs["Emission Strength"].default_value = le
+    tree.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    return [mesh_object(s.name, s.vertices, s.faces, mat) for s in closed_box(resolution=3)]
+
+
+def test_furnace_cube_from_blender_every_corner(fresh_blend):
+    # Closed cube, every face emits Le = 1 and reflects ρ = 0.9 (Principled BSDF read through the
+    # adapter): every corner within 0.5 % of Le/(1−ρ) = 10 (reference-data.md, white furnace).
+    import radiosity_baker
+    objects = _furnace_objects()
+    report = radiosity_baker.bake()
+    for obj in objects:
+        values = corner_radiance(obj)
+        assert np.allclose(values, 10.0, rtol=5e-3), (obj.name, values.min(), values.max())
+    assert set(report.objects) == {o.name for o in objects}
+    attrs = objects[0].data.color_attributes
+    assert attrs.active_color.name == "Radiosity" and attrs[attrs.render_color_index].name == "Radiosity"
+
+
+def _floor_under_sun(flip):
+    mat = new_material("Floor", (0.5, 0.5, 0.5))
+    v, f = grid_quad([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], 4, 4)
+    if flip:
+        f = f[:, ::-1]
+    floor = mesh_object("Floor", v, f, mat)
+    scenes.add_light("SUN", (0, 0, 3), (math.radians(30), 0, 0), energy=2.0)
+    scenes.black_world(bpy.context.scene)
+    return floor
+
+
+def test_flipped_floor_is_lit_like_a_correct_one(fresh_blend):
+    import radiosity_baker
+    floor = _floor_under_sun(flip=False)
+    radiosity_baker.bake()
+    normal = corner_radiance(floor)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    floor = _floor_under_sun(flip=True)
+    radiosity_baker.bake()
+    flipped = corner_radiance(floor)
+    # Sun strength 2 at 30°: E = 2 cos 30°, radiance ρE/π (Cycles' sun convention).
+    expected = 0.5 * 2.0 * math.cos(math.radians(30)) / math.pi
+    assert np.allclose(normal, expected, rtol=1e-3)
+    assert np.allclose(np.sort(flipped.ravel()), np.sort(normal.ravel()), rtol=1e-6)
+    # Cycles' convention on request: the normal side only, which faces away from the sun.
+    radiosity_baker.bake(side_output="FRONT")
+    assert corner_radiance(floor).max() < 1e-6
+
+
+def _lit_room():
+    objects = scenes.room(resolution=3)
+    scenes.add_light("POINT", (1.0, 1.0, 1.0), energy=50.0)
+    return objects
+
+
+def test_no_emitter_is_a_clear_error_and_leaves_the_file(fresh_blend):
+    import radiosity_baker
+    from radiosity_baker.core.errors import NoLightError
+    scenes.room(resolution=2)
+    before = blend_hash()
+    with pytest.raises(NoLightError, match="Nothing emits light"):
+        radiosity_baker.bake()
+    assert blend_hash() == before
+
+
+def test_zero_area_faces_name_the_object_and_leave_the_file(fresh_blend):
+    import radiosity_baker
+    from radiosity_baker.core.errors import InvalidGeometryError
+    _lit_room()
+    mesh_object("Sliver", np.array([(0.5, 0.5, 0.5), (0.6, 0.5, 0.5), (0.7, 0.5, 0.5)]),
+                np.array([[0, 1, 2]]), new_material("S", (0.5, 0.5, 0.5)))
+    before = blend_hash()
+    with pytest.raises(InvalidGeometryError, match="'Sliver'"):
+        radiosity_baker.bake()
+    assert blend_hash() == before
+    report = radiosity_baker.bake(skip_degenerate=True)
+    assert any("'Sliver'" in w for w in report.warnings)
+
+
+def test_nan_vertex_names_the_object_and_leaves_the_file(fresh_blend):
+    import radiosity_baker
+    from radiosity_baker.core.errors import InvalidGeometryError
+    _lit_room()
+    bad = mesh_object("Broken", *grid_quad([(0.2, 0.2, 0.2), (0.4, 0.2, 0.2), (0.4, 0.4, 0.2),
+                                            (0.2, 0.4, 0.2)], 1, 1), new_material("B", (0.5,) * 3))
+    bad.data.vertices[0].co.x = float("nan")
+    before = blend_hash()
+    with pytest.raises(InvalidGeometryError, match="'Broken'.*NaN"):
+        radiosity_baker.bake()
+    assert blend_hash() == before
+
+
+def test_user_attribute_with_the_same_name_is_not_overwritten(fresh_blend):
+    import radiosity_baker
+    from radiosity_baker.core.errors import RadiosityError
+    objects = _lit_room()
+    objects[0].data.color_attributes.new("Radiosity", "BYTE_COLOR", "POINT")
+    before = blend_hash()
+    with pytest.raises(RadiosityError, match="did not create"):
+        radiosity_baker.bake()
+    assert blend_hash() == before
+    report = radiosity_baker.bake(attribute_name="GI")
+    assert "GI" in objects[0].data.color_attributes and report.objects
+
+
+def test_bake_then_clear_restores_everything(fresh_blend):
+    import radiosity_baker
+    objects = _lit_room()
+    objects[0].data.uv_layers.new(name="UVMap")
+    objects[0].data.color_attributes.new("Paint", "FLOAT_COLOR", "CORNER")
+    before = blend_hash()
+    radiosity_baker.bake(material_hookup=True)
+    mat = objects[0].material_slots[0].material
+    assert any(n.name.startswith("RB_") for n in mat.node_tree.nodes)
+    assert mat.node_tree.nodes["RB_Output"].is_active_output
+    radiosity_baker.bake(material_hookup=True)      # a re-bake reuses what it made
+    assert blend_hash() != before
+    radiosity_baker.clear()
+    assert blend_hash() == before
+    assert objects[0].data.color_attributes.active_color.name == "Paint"
+
+
+def test_refined_copy_holds_element_resolution(fresh_blend):
+    import radiosity_baker
+    mat = new_material("Wall", (0.6, 0.6, 0.6))
+    # A coarse room: each wall a single quad.
+    objects = [mesh_object(s.name, s.vertices, s.faces, mat) for s in closed_box((2, 2, 2), resolution=1)]
+    scenes.add_light("POINT", (0.3, 0.2, 0.5), energy=80.0)
+    report = radiosity_baker.bake(output="REFINED_COPY", element_size=0.25)
+    copies = [bpy.data.objects[n] for n in report.objects]
+    assert len(copies) == len(objects)
+    assert all(len(c.data.polygons) >= 64 for c in copies)
+    assert all("Radiosity" in c.data.color_attributes for c in copies)
+    values = np.concatenate([corner_radiance(c) for c in copies])
+    assert np.isfinite(values).all() and values.std() > 0.01      # it shows the falloff
+    assert all("Radiosity" not in o.data.color_attributes for o in objects)
+    radiosity_baker.clear()
+    assert not [o for o in bpy.data.objects if o.name.endswith("_radiosity")]
+
+
+def test_selected_only_writes_only_the_selection(fresh_blend):
+    import radiosity_baker
+    objects = _lit_room()
+    for o in objects:
+        o.select_set(o.name == "Floor")
+    report = radiosity_baker.bake(selected_only=True)
+    assert list(report.objects) == ["Floor"]
+    assert "Radiosity" not in objects[1].data.color_attributes
+
+
+def test_modifiers_and_instances_are_evaluated(fresh_blend):
+    import radiosity_baker
+    objects = _lit_room()
+    # A subdivided floor via a modifier that keeps the topology count? No: Subdivision changes it,
+    # so the floor cannot take the attribute but still takes part in lighting; an Array-instanced
+    # collection of boxes shadows the floor.
+    coll = bpy.data.collections.new("Props")
+    box = mesh_object("Box", *grid_quad([(0, 0, 0.3), (0.2, 0, 0.3), (0.2, 0.2, 0.3), (0, 0.2, 0.3)], 1, 1),
+                      new_material("Box", (0.5,) * 3), collection=coll)
+    inst = bpy.data.objects.new("Props", None)
+    inst.instance_type = "COLLECTION"
+    inst.instance_collection = coll
+    inst.location = (0.9, 0.9, 0.0)
+    bpy.context.scene.collection.objects.link(inst)
+    objects[1].modifiers.new("Sub", "SUBSURF")
+    report = radiosity_baker.bake()
+    assert any("Front" in w and "topology" in w for w in report.warnings)
+    assert "Front" not in report.objects and "Floor" in report.objects
+    floor = corner_radiance(objects[0])
+    assert np.isfinite(floor).all()
+
+
+def test_operator_bake_and_clear(fresh_blend):
+    _lit_room()
+    bpy.context.scene.radiosity.unshot_threshold = 2.0
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    assert "Radiosity" in bpy.data.objects["Floor"].data.color_attributes
+    assert bpy.context.scene.radiosity.last_report
+    assert bpy.ops.radiosity.clear() == {"FINISHED"}
+    assert "Radiosity" not in bpy.data.objects["Floor"].data.color_attributes
+
+
+def test_operator_reports_bad_input_as_an_error_report(fresh_blend):
+    # The operator catches RadiosityError and reports it; called from Python, Blender turns an
+    # ERROR report of a cancelled operator into a RuntimeError carrying the message.
+    scenes.room(resolution=2)
+    before = blend_hash()
+    with pytest.raises(RuntimeError, match="Nothing emits light"):
+        bpy.ops.radiosity.bake()
+    assert blend_hash() == before
+
+
+def test_cli_bakes_the_demo(tmp_path):
+    out = tmp_path / "cornell.blend"
+    png = tmp_path / "cornell.png"
+    cli = os.path.join(os.path.dirname(sys.executable), "radiosity-bake")
+    run = subprocess.run([cli, "--demo", "cornell", "-o", str(out), "--render", str(png),
+                          "--report", str(tmp_path / "r.json")], capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert out.stat().st_size > 10000 and png.stat().st_size > 10000
+    assert "radiosity:" in run.stdout            # progress lines in background mode
+
+
+def test_cli_fails_with_message_on_bad_file(tmp_path):
+    cli = os.path.join(os.path.dirname(sys.executable), "radiosity-bake")
+    run = subprocess.run([cli, str(tmp_path / "missing.blend"), "-o", str(tmp_path / "o.blend")],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode != 0

@@ -1,0 +1,91 @@
+"""The engine without Blender: furnace, energy, invariants, validation messages."""
+import numpy as np
+import pytest
+
+from radiosity_baker.core import BakeSettings, bake_scene
+from radiosity_baker.core import demo_scenes as ds
+from radiosity_baker.core.errors import InvalidGeometryError, InvalidSettingsError, NoLightError
+from radiosity_baker.core.scene import Geometry, Scene
+
+
+def furnace(rho, le=1.0, resolution=3):
+    return ds.to_scene(ds.closed_box(resolution=resolution), {"Box": ((rho,) * 3, (le,) * 3)})
+
+
+@pytest.mark.parametrize("rho", [0.5, 0.9])
+def test_white_furnace_every_corner(rho):
+    # White furnace (reference-data.md): closed box, uniform Le and ρ → Le/(1−ρ) everywhere.
+    # The engine issue asks 0.5 % at ρ = 0.9 with the default stop at 1 % unshot.
+    result = bake_scene(furnace(rho), BakeSettings(strict=True))
+    corners = result.corner_radiance[result.scene.geometry.faces >= 0]
+    assert np.allclose(corners, 1.0 / (1.0 - rho), rtol=5e-3)
+    assert result.report.unshot_fraction <= 0.01
+    assert (result.face_side == 0).all()   # inward normals: the front side is shown
+
+
+def test_furnace_converges_tighter_with_lower_threshold():
+    loose = bake_scene(furnace(0.9), BakeSettings(unshot_threshold=0.05))
+    tight = bake_scene(furnace(0.9), BakeSettings(unshot_threshold=0.001))
+    err = lambda r: np.abs(r.corner_radiance[r.scene.geometry.faces >= 0] - 10.0).max()
+    assert err(tight) < err(loose)
+    assert err(tight) < 0.01
+
+
+def test_open_box_loses_energy_through_the_opening():
+    specs = [s for s in ds.closed_box(resolution=3) if s.name != "Top"]
+    scene = ds.to_scene(specs, {"Box": ((0.5,) * 3, (1.0,) * 3)})
+    r = bake_scene(scene)
+    # Half of the outer sides' emission plus the opening: a good part of the power escapes.
+    assert 0.3 < r.report.escaped_fraction < 0.9
+    corners = r.corner_radiance[r.scene.geometry.faces >= 0]
+    assert (corners < 2.0).all() and (corners > 1.0).all()
+
+
+def test_cornell_box_core_is_deterministic_and_finite():
+    scene = ds.to_scene(ds.cornell_box(4), ds.CORNELL_MATERIALS)
+    a = bake_scene(scene, BakeSettings(seed=3))
+    b = bake_scene(scene, BakeSettings(seed=3))
+    assert np.array_equal(a.corner_radiance, b.corner_radiance)
+    assert np.isfinite(a.corner_radiance).all() and (a.corner_radiance >= 0).all()
+
+
+def _one_quad_scene(vertices, emission=(1.0, 1.0, 1.0)):
+    specs = [ds.MeshSpec("Plane", np.asarray(vertices, float), np.array([[0, 1, 2, 3]]), "M")]
+    return ds.to_scene(specs, {"M": ((0.5,) * 3, emission)})
+
+
+def test_nan_vertex_names_the_object():
+    scene = _one_quad_scene([(0, 0, 0), (1, 0, 0), (1, np.nan, 0), (0, 1, 0)])
+    with pytest.raises(InvalidGeometryError, match="'Plane'.*NaN"):
+        bake_scene(scene)
+
+
+def test_zero_area_faces_name_the_object_or_are_skipped():
+    specs = [ds.MeshSpec("Good", *ds.grid_quad([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], 1, 1), "M"),
+             ds.MeshSpec("Flat", np.zeros((4, 3)), np.array([[0, 1, 2, 3]]), "M")]
+    scene = ds.to_scene(specs, {"M": ((0.5,) * 3, (1.0,) * 3)})
+    with pytest.raises(InvalidGeometryError, match="Zero-area faces in 'Flat'"):
+        bake_scene(scene)
+    r = bake_scene(scene, BakeSettings(skip_degenerate=True))
+    assert any("Skipped zero-area faces in 'Flat'" in w for w in r.report.warnings)
+
+
+def test_no_emitter_is_refused():
+    with pytest.raises(NoLightError, match="Nothing emits light"):
+        bake_scene(_one_quad_scene([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], emission=(0, 0, 0)))
+
+
+def test_settings_are_checked():
+    with pytest.raises(InvalidSettingsError, match="unshot_threshold"):
+        BakeSettings(unshot_threshold=0.0)
+    with pytest.raises(InvalidSettingsError, match="Unknown setting"):
+        BakeSettings.from_kwargs(element_sise=0.1)
+
+
+def test_progress_and_cancel_callables():
+    from radiosity_baker.core.errors import BakeCancelled
+    seen = []
+    bake_scene(furnace(0.5), progress=lambda f, m: seen.append(f))
+    assert seen and all(0.0 <= f <= 1.0 for f in seen) and seen[-1] > 0.9
+    with pytest.raises(BakeCancelled):
+        bake_scene(furnace(0.5), should_cancel=lambda: True)
