@@ -231,3 +231,22 @@ def test_cli_fails_with_message_on_bad_file(tmp_path):
     run = subprocess.run([cli, str(tmp_path / "missing.blend"), "-o", str(tmp_path / "o.blend")],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode != 0
+
+
+def test_ngons_and_mirrored_objects(fresh_blend):
+    # An octagon (n-gon → triangulated in export, written back to its own corners) and a quad
+    # grid mirrored by a negative scale: both lie flat under a sun of strength 2 at 0°, so every
+    # corner must show ρ·S/π exactly (Cycles' sun convention).
+    import radiosity_baker
+    mat = new_material("Floor", (0.5, 0.5, 0.5))
+    t = np.linspace(0, 2 * np.pi, 9)[:-1]
+    octagon = mesh_object("Octagon", np.stack([np.cos(t), np.sin(t), np.zeros(8)], 1),
+                          np.array([list(range(8))]), mat)
+    mirrored = mesh_object("Mirrored", *grid_quad([(2, -1, 0), (4, -1, 0), (4, 1, 0), (2, 1, 0)], 3, 3), mat)
+    mirrored.scale = (-1.0, 1.0, 1.0)
+    scenes.add_light("SUN", (0, 0, 3), energy=2.0)
+    scenes.black_world(bpy.context.scene)
+    bpy.context.view_layer.update()
+    radiosity_baker.bake()
+    for obj in (octagon, mirrored):
+        assert np.allclose(corner_radiance(obj), 0.5 * 2.0 / np.pi, rtol=1e-4), obj.name

@@ -1,8 +1,15 @@
-"""The Cornell box baked with default settings agrees with Cycles at every vertex."""
+"""The Cornell box baked with default settings agrees with Cycles at every face corner.
+
+Reference: a Cycles COMBINED bake of the same scene at 256 samples per texel (tests/
+cycles_oracle.py); geometry and colours from the Cornell Program of Computer Graphics' "Cornell Box
+Data" (shared/docs/reference-data.md), light just above a hole in the ceiling. Tolerance: 5 %
+luminance relative RMSE over all corners (the engine issue's figure); the reference's own noise at
+256 spp is about 2.3 % by the same measure (two seeds, measured here).
+"""
 import numpy as np
 import pytest
 
-from conftest import relative_rmse, vertex_radiance
+from conftest import corner_radiance, relative_rmse
 import cycles_oracle
 
 pytestmark = pytest.mark.cycles
@@ -14,7 +21,7 @@ def test_cornell_box_matches_cycles_256spp(fresh_blend):
 
     objects = demo.cornell_scene(resolution=8)
     report = radiosity_baker.bake()
-    ours = {o.name: vertex_radiance(o) for o in objects}
+    ours = {o.name: corner_radiance(o) for o in objects}
     ref = cycles_oracle.bake_corner_radiance(objects, samples=256)
     names = [o.name for o in objects if o.name != "Light"]
     a = np.concatenate([ours[n] for n in names])
