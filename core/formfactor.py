@@ -19,14 +19,19 @@ _TWO_PI = 2.0 * np.pi
 
 def _edge_terms(a, b, n, eps):
     """Σ contribution of the segments a→b (..., 3) seen from the origin with normal n."""
-    c = np.cross(a, b)
-    cn = np.linalg.norm(c, axis=-1)
-    dot = np.einsum("...k,...k->...", a, b)
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    cx = ay * bz - az * by
+    cy = az * bx - ax * bz
+    cz = ax * by - ay * bx
+    cn = np.sqrt(cx * cx + cy * cy + cz * cz)
+    dot = ax * bx + ay * by + az * bz
     gamma = np.arctan2(cn, dot)
-    scale = np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1)
+    scale = np.sqrt((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz))
     ok = cn > eps * np.maximum(scale, 1e-300)
+    cdotn = cx * n[..., 0] + cy * n[..., 1] + cz * n[..., 2]
     with np.errstate(invalid="ignore", divide="ignore"):
-        term = gamma * np.einsum("...k,...k->...", c, n) / np.where(ok, cn, 1.0)
+        term = gamma * cdotn / np.where(ok, cn, 1.0)
     return np.where(ok, term, 0.0)
 
 
@@ -116,10 +121,16 @@ def sample_polygons(polygons, is_quad, uv):
     u = uv[..., 0:1]
     v = uv[..., 1:2]
     v0, v1, v2, v3 = (polygons[:, None, i, :] for i in range(4))
-    quad = (1 - u) * (1 - v) * v0 + u * (1 - v) * v1 + u * v * v2 + (1 - u) * v * v3
-    su = np.sqrt(u)
-    tri = (1 - su) * v0 + su * (1 - v) * v1 + su * v * v2
-    return np.where(is_quad[:, None, None], quad, tri)
+    # Bilinear: v0 + u(v1 − v0) + v(v3 − v0) + uv(v0 − v1 + v2 − v3); triangles are remapped
+    # area-uniformly (u ← √u, and v scaled by it) on the rows that are triangles only.
+    e1 = v1 - v0
+    e3 = v3 - v0
+    out = v0 + u * e1 + v * e3 + (u * v) * (v0 - v1 + v2 - v3)
+    tri = np.flatnonzero(~is_quad)
+    if len(tri):
+        su = np.sqrt(u[tri])
+        out[tri] = (1 - su) * v0[tri] + su * (1 - v[tri]) * v1[tri] + su * v[tri] * v2[tri]
+    return out
 
 
 def _sub_templates(s):

@@ -9,7 +9,9 @@ The three RGB bands share every form factor and every ray.
 A patch's form-factor row (its receivers and values) is cached, within a memory budget, so a patch
 that is shot again costs no rays.
 """
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+import os
 import time
 
 import numpy as np
@@ -106,6 +108,8 @@ class _Rows:
         self.budget = settings.form_factor_cache_mb * 2 ** 20
         self.computed = 0
         self.seconds = 0.0
+        threads = settings.threads or os.cpu_count() or 1
+        self.pool = ThreadPoolExecutor(2) if threads > 1 else None
         self.offset = tol.ray_offset * h.diagonal
         self.eps = tol.plane_epsilon * h.diagonal
         # Receiver data used for every row.
@@ -122,8 +126,26 @@ class _Rows:
                                settings.visibility_samples).astype(np.int64)
 
     def get(self, patches):
-        missing = [p for p in patches if p not in self.cache]
-        fresh = self._compute(np.array(missing, np.int64)) if missing else {}
+        """Rows of ``patches``: cached, or computed (split over two threads when there are
+        several — the numpy and Embree work releases the GIL)."""
+        missing = np.array([p for p in patches if p not in self.cache], np.int64)
+        fresh = {}
+        if len(missing):
+            t0 = time.perf_counter()
+            if self.pool is not None and len(missing) > 1:
+                halves = [missing[0::2], missing[1::2]]
+                rngs = self.rng.spawn(2)
+                for part in self.pool.map(lambda a: self._compute(*a), zip(halves, rngs)):
+                    fresh.update(part)
+            else:
+                fresh = self._compute(missing, self.rng)
+            for p, row in fresh.items():
+                size = sum(x.nbytes for x in row)
+                if self.bytes + size <= self.budget:
+                    self.cache[p] = row
+                    self.bytes += size
+            self.computed += len(missing)
+            self.seconds += time.perf_counter() - t0
         out = []
         for p in patches:
             row = self.cache.get(p) or fresh[p]
@@ -139,7 +161,7 @@ class _Rows:
         elem = self.patch_order[np.repeat(self.patch_start[patches], counts) + offs]
         return pair, elem, counts
 
-    def _trace_elements(self, n_s, r_idx, s_loc, pair, elem, per_elem):
+    def _trace_elements(self, n_s, r_idx, s_loc, pair, elem, per_elem, rng):
         """Cast ``per_elem`` stratified rays from each pair's receiver into each element entry.
 
         Returns per entry: visible rays, rays, Σ w·visible and Σ w, with w the point-to-point
@@ -149,8 +171,8 @@ class _Rows:
         k = int(per_elem)
         n = len(pair)
         rr = r_idx[pair]
-        base = stratified_unit_square(k, self.rng)
-        uv = (base[None] + self.rng.random((n, 1, 2))) % 1.0
+        base = stratified_unit_square(k, rng)
+        uv = (base[None] + rng.random((n, 1, 2))) % 1.0
         pts = sample_polygons(self.element_polygon[elem], h.element_nverts[elem] == 4, uv)
         ns = n_s[s_loc[pair]]
         tgt = (pts + ns[:, None, :] * self.offset).reshape(-1, 3)
@@ -164,7 +186,7 @@ class _Rows:
         return (seen.reshape(n, k).sum(axis=1), np.full(n, float(k)),
                 (w * seen).reshape(n, k).sum(axis=1), w.reshape(n, k).sum(axis=1))
 
-    def _near_field(self, shooters, n_s, r_idx, s_loc):
+    def _near_field(self, shooters, n_s, r_idx, s_loc, rng):
         """Near pairs at element level, with adaptive sub-polygons.
 
         Each element of a near patch is split into sub-polygons; those whose analytic form
@@ -202,7 +224,7 @@ class _Rows:
                 # plane (a floor leaf half under the block face a receiver sits on), so the shadow
                 # ray must aim there: the first of 4 candidates in front, else the leaf's highest
                 # corner.
-                uv = self.rng.random((len(leaf), 4, 2))
+                uv = rng.random((len(leaf), 4, 2))
                 cand = sample_polygons(world[leaf], is_q[leaf], uv)               # (n, 4, 3)
                 pr = self.r_point[rr[leaf]]
                 nr = self.r_normal[rr[leaf]]
@@ -257,8 +279,7 @@ class _Rows:
             pair, elem, coeff = pair[keep], elem[keep], coeff[keep]
         return pair, elem, coeff
 
-    def _compute(self, shooters):
-        t0 = time.perf_counter()
+    def _compute(self, shooters, rng):
         h = self.h
         poly = h.patch_polygon[shooters]                       # (s, 4, 3)
         n_s = h.patch_normal[shooters]                          # (s, 3)
@@ -296,7 +317,7 @@ class _Rows:
         if len(far):
             pair, elem, counts = self._expand(shooters, s_loc[far])
             hits, n_rays, seen_w, weight = self._trace_elements(n_s, r_idx[far], s_loc[far],
-                                                                pair, elem, 1)
+                                                                pair, elem, 1, rng)
             p_hits = np.bincount(pair, hits, minlength=len(far))
             p_rays = np.bincount(pair, n_rays, minlength=len(far))
             k_more = np.maximum(2, -(-k_full[s_loc[far]] // np.maximum(counts, 1)))
@@ -306,7 +327,7 @@ class _Rows:
                 for kk in np.unique(k_more[partial]):
                     sub = sel[k_more[pair[sel]] == kk]
                     mh, mn, msw, mw = self._trace_elements(n_s, r_idx[far], s_loc[far],
-                                                           pair[sub], elem[sub], kk)
+                                                           pair[sub], elem[sub], kk, rng)
                     hits[sub] += mh
                     n_rays[sub] += mn
                     seen_w[sub] += msw
@@ -319,7 +340,7 @@ class _Rows:
             keep = val > 0
             f_pair, f_elem, f_val = far[pair[keep]], elem[keep], val[keep]
         near_idx = np.flatnonzero(near)
-        n_pair, n_elem, n_val = self._near_field(shooters, n_s, r_idx[near_idx], s_loc[near_idx])
+        n_pair, n_elem, n_val = self._near_field(shooters, n_s, r_idx[near_idx], s_loc[near_idx], rng)
         n_recv = r_idx[near_idx][n_pair]
         n_shooter = s_loc[near_idx][n_pair]
         f_shooter = s_loc[f_pair]
@@ -338,12 +359,6 @@ class _Rows:
                    f_val[a:b].astype(np.float32), n_recv[c:d].astype(np.int32),
                    n_elem[c:d].astype(np.int32), n_val[c:d].astype(np.float32))
             fresh[int(p)] = row
-            size = sum(x.nbytes for x in row)
-            if self.bytes + size <= self.budget:
-                self.cache[int(p)] = row
-                self.bytes += size
-        self.computed += len(shooters)
-        self.seconds += time.perf_counter() - t0
         return fresh
 
 
@@ -416,8 +431,8 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
         # Far field: each element's mean unshot radiance; near field: interpolated per sub-polygon.
         idx = np.concatenate([g[0] for g in got] + [g[3] for g in got])
         far_e = np.concatenate([g[1] for g in got])
-        elem_unshot = np.einsum("ek,ekc->ec", w[far_e], corner_unshot[far_e])
-        far_w = np.concatenate([g[2].astype(np.float64) for g in got])[:, None] * elem_unshot
+        elem_unshot = np.einsum("ek,ekc->ec", w, corner_unshot)
+        far_w = np.concatenate([g[2].astype(np.float64) for g in got])[:, None] * elem_unshot[far_e]
         near_e = np.concatenate([g[4] for g in got])
         near_g = np.concatenate([g[5].astype(np.float64) for g in got]).reshape(-1, 4)
         # Interpolate over the element corners light can reach: a corner no light ever reached
@@ -468,6 +483,8 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
     remaining = float((power @ LUMINANCE).sum())
     if settings.strict:
         assert np.isfinite(L).all() and (L >= 0).all()
+    if rows.pool is not None:
+        rows.pool.shutdown(wait=False)
     kept = total0 - escaped
     return Solution(receiver_radiance=L, unshot_fraction=remaining / kept if kept > 0 else 0.0,
                     escaped_fraction=escaped / total0 if total0 > 0 else 0.0, ambient=ambient, shots=shots, steps=steps, rows_computed=rows.computed,
