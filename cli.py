@@ -58,7 +58,11 @@ def main(argv=None):
         if args.demo:
             demo.cornell_scene()
         else:
-            bpy.ops.wm.open_mainfile(filepath=args.input)
+            try:
+                bpy.ops.wm.open_mainfile(filepath=args.input)
+            except RuntimeError as exc:
+                print(f"radiosity-bake: error: cannot open {args.input}: {exc}", file=sys.stderr)
+                return 1
 
         def progress(fraction, message):
             print(f"radiosity: {fraction:6.1%} {message}", flush=True)

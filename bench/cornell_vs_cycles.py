@@ -44,17 +44,11 @@ def stack(values, objects):
 
 def cycles_vertex_bake_seconds(objects, spp):
     """Wall time of Cycles' own COMBINED bake to colour attributes (triangulated copies)."""
-    import bmesh
     sc = bpy.context.scene
     sc.cycles.samples = spp
     copies = []
     for o in objects:
-        mesh = o.data.copy()
-        bm = bmesh.new()
-        bm.from_mesh(mesh)
-        bmesh.ops.triangulate(bm, faces=bm.faces)
-        bm.to_mesh(mesh)
-        bm.free()
+        mesh = cycles_oracle._triangulated(o)
         mesh.color_attributes.new("CyclesBake", "FLOAT_COLOR", "CORNER")
         mesh.color_attributes.active_color = mesh.color_attributes["CyclesBake"]
         c = bpy.data.objects.new(o.name + "_vc", mesh)

@@ -174,24 +174,34 @@ def test_selected_only_writes_only_the_selection(fresh_blend):
 
 def test_modifiers_and_instances_are_evaluated(fresh_blend):
     import radiosity_baker
-    objects = _lit_room()
-    # A subdivided floor via a modifier that keeps the topology count? No: Subdivision changes it,
-    # so the floor cannot take the attribute but still takes part in lighting; an Array-instanced
-    # collection of boxes shadows the floor.
+    objects = scenes.room(resolution=4)
+    scenes.add_light("POINT", (1.0, 1.0, 1.0), energy=50.0)
+    radiosity_baker.bake()
+    floor = objects[0]
+    vi = np.array([l.vertex_index for l in floor.data.loops])
+    centre = np.array([np.allclose(floor.data.vertices[i].co[:2], (1.0, 1.0)) for i in vi])
+    lit = corner_radiance(floor)[centre].mean()
+    # An instanced collection (a 0.2 m square at 0.3 m, right under the light) must shadow the
+    # floor's centre; a Subdivision modifier changes the front wall's topology, so the wall
+    # still lights the room but cannot take the attribute (a warning says so).
     coll = bpy.data.collections.new("Props")
-    box = mesh_object("Box", *grid_quad([(0, 0, 0.3), (0.2, 0, 0.3), (0.2, 0.2, 0.3), (0, 0.2, 0.3)], 1, 1),
-                      new_material("Box", (0.5,) * 3), collection=coll)
+    mesh_object("Box", *grid_quad([(-0.1, -0.1, 0.3), (0.1, -0.1, 0.3), (0.1, 0.1, 0.3),
+                                   (-0.1, 0.1, 0.3)], 1, 1),
+                new_material("Box", (0.5,) * 3), collection=coll)
     inst = bpy.data.objects.new("Props", None)
     inst.instance_type = "COLLECTION"
     inst.instance_collection = coll
-    inst.location = (0.9, 0.9, 0.0)
+    inst.location = (1.0, 1.0, 0.0)
     bpy.context.scene.collection.objects.link(inst)
     objects[1].modifiers.new("Sub", "SUBSURF")
     report = radiosity_baker.bake()
     assert any("Front" in w and "topology" in w for w in report.warnings)
     assert "Front" not in report.objects and "Floor" in report.objects
-    floor = corner_radiance(objects[0])
-    assert np.isfinite(floor).all()
+    shadowed = corner_radiance(floor)[centre].mean()
+    # The box removes the direct light there (ρ/π · P/(4π) / 1 m², Cycles' point convention)
+    # and a little of the ceiling's, but most of the white room's indirect light remains.
+    direct = 0.6 / math.pi * 50.0 / (4 * math.pi)
+    assert 0.6 * (lit - direct) < shadowed < lit - 0.8 * direct
 
 
 def test_operator_bake_and_clear(fresh_blend):
@@ -230,7 +240,16 @@ def test_cli_fails_with_message_on_bad_file(tmp_path):
     cli = os.path.join(os.path.dirname(sys.executable), "radiosity-bake")
     run = subprocess.run([cli, str(tmp_path / "missing.blend"), "-o", str(tmp_path / "o.blend")],
                          capture_output=True, text=True, timeout=300)
-    assert run.returncode != 0
+    assert run.returncode == 1 and "cannot open" in run.stderr
+    # A file with nothing that emits light: exit 1 with the engine's message, nothing written.
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scenes.room(resolution=2)
+    dark = tmp_path / "dark.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(dark))
+    run = subprocess.run([cli, str(dark), "-o", str(tmp_path / "o.blend")], capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 1 and "Nothing emits light" in run.stderr
+    assert not (tmp_path / "o.blend").exists()
 
 
 def test_ngons_and_mirrored_objects(fresh_blend):
