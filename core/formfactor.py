@@ -133,7 +133,7 @@ def sample_polygons(polygons, is_quad, uv):
     return out
 
 
-def _sub_templates(s):
+def sub_templates(s):
     """Parameter-space corners of an s×s split: quads (s², 4, 2) in (u, v), triangles (s², 4, 2)
     in barycentric (a, b) with the 4th corner repeating the first."""
     quads = []
@@ -150,43 +150,3 @@ def _sub_templates(s):
                 b = [((i + 1) / s, j / s), ((i + 1) / s, (j + 1) / s), (i / s, (j + 1) / s)]
                 tris.append(b + [b[0]])
     return np.array(quads), np.array(tris)
-
-
-def sub_corner_weights(s):
-    """Interpolation weights of the 4 parent corners at each sub-polygon's centre.
-
-    Returns (quad_weights (s², 4), tri_weights (s², 4)) in the order of
-    :func:`subdivide_polygons` — bilinear for quads, barycentric (4th weight 0) for triangles.
-    """
-    quv, tab = _sub_templates(s)
-    qc = quv.mean(axis=1)
-    u, v = qc[:, 0], qc[:, 1]
-    qw = np.stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v], axis=1)
-    tc = tab[:, :3].mean(axis=1)
-    a, b = tc[:, 0], tc[:, 1]
-    tw = np.stack([1 - a - b, a, b, np.zeros_like(a)], axis=1)
-    return qw, tw
-
-
-def subdivide_polygons(polygons, is_quad, s):
-    """Split quads bilinearly and triangles barycentrically into s² sub-polygons each.
-
-    Parameters
-    ----------
-    polygons : (k, 4, 3) float64 (triangles repeat their first vertex)
-    is_quad : (k,) bool
-    s : int
-
-    Returns
-    -------
-    (k, s², 4, 3) float64 sub-polygons, same winding.
-    """
-    quv, tab = _sub_templates(s)
-    v0, v1, v2, v3 = (polygons[:, None, None, i, :] for i in range(4))
-    u = quv[None, ..., 0:1]
-    v = quv[None, ..., 1:2]
-    quad = (1 - u) * (1 - v) * v0 + u * (1 - v) * v1 + u * v * v2 + (1 - u) * v * v3
-    a = tab[None, ..., 0:1]
-    b = tab[None, ..., 1:2]
-    tri = v0 + a * (v1 - v0) + b * (v2 - v0)
-    return np.where(is_quad[:, None, None, None], quad, tri)

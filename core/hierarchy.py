@@ -6,9 +6,8 @@ elements (the nested subdivisions coincide), so patches shoot and element vertic
 Each face has two sides (Cycles lights both sides of a surface independently): side 0 faces along
 the face normal, side 1 against it, with its own patches, elements and receivers.
 
-Receivers are the element grid vertices, merged across faces where position, normal and material
-agree (a coplanar mesh shares its vertices), and inset a hair into their faces so that a vertex on
-a contact edge takes the limit from inside its face.
+Receivers are the element grid vertices of each face (shared by that face's elements), inset a
+hair into the face so that a vertex on a contact edge takes the limit from inside its face.
 """
 from dataclasses import dataclass
 

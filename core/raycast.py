@@ -10,6 +10,12 @@ import numpy as np
 from .errors import MissingDependencyError
 
 _CHUNK = 1 << 17  # rays per embreex call: large enough to amortise the call, small for memory
+_MIN_SPLIT = 1 << 13  # below this, one call on one thread beats the hand-off to the pool
+
+
+def _spans(k, parts):
+    bounds = np.linspace(0, k, parts + 1).astype(np.int64)
+    return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
 
 def _import_embree():
@@ -74,14 +80,14 @@ class RayCaster:
         self.rays_cast += k
         if k == 0:
             return np.zeros(0, bool)
-        if k <= _CHUNK or self._pool is None:
-            if k <= _CHUNK:
-                return self._occluded_chunk(origins, targets)
-        bounds = list(range(0, k, _CHUNK)) + [k]
-        parts = [(origins[a:b], targets[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
-        if self._pool is None:
-            return np.concatenate([self._occluded_chunk(o, t) for o, t in parts])
-        return np.concatenate(list(self._pool.map(lambda ot: self._occluded_chunk(*ot), parts)))
+        # One embreex call per part; big batches are split over the worker threads.
+        parts = max(-(-k // _CHUNK), self.threads if k >= _MIN_SPLIT else 1)
+        if parts == 1 or self._pool is None:
+            return np.concatenate([self._occluded_chunk(origins[a:b], targets[a:b])
+                                   for a, b in _spans(k, parts)])
+        spans = _spans(k, parts)
+        return np.concatenate(list(self._pool.map(
+            lambda ab: self._occluded_chunk(origins[ab[0]:ab[1]], targets[ab[0]:ab[1]]), spans)))
 
     def close(self):
         if self._pool is not None:

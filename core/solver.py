@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import BakeCancelled
 from .formfactor import (point_polygon_form_factor, sample_polygons, stratified_unit_square,
-                         sub_corner_weights, subdivide_polygons)
+                         sub_templates)
 from .tolerances import TOLERANCES
 
 #: Rec. 709 luminance weights: how unshot RGB power is ranked and measured.
@@ -59,12 +59,8 @@ def _map_param(parent, is_quad, local, shared=False):
     return np.where(mask, quad, tri)
 
 
-def _child_templates():
-    from .formfactor import _sub_templates
-    return _sub_templates(2)
-
-
-_CHILD_TEMPLATES = _child_templates()
+#: A leaf's four children in its own parameter space (quads: 2×2 cells; triangles: 4 triangles).
+_CHILD_TEMPLATES = sub_templates(2)
 
 
 @dataclass(frozen=True)

@@ -527,13 +527,11 @@ def write_refined_copies(export, result, attribute_name, context):
         if source is not None and source.type == "MESH" and source.material_slots:
             for slot in source.material_slots:
                 mesh.materials.append(slot.material)
-            src_index = {m: i for i, m in enumerate(result.scene.materials.names)}
             slot_names = [s.material.name if s.material else "(no material)" for s in source.material_slots]
             face_mat = geo.face_material[np.repeat(faces, [h.face_elements[f + 1] - h.face_elements[f] for f in faces])]
             names_of = np.array(result.scene.materials.names, dtype=object)[face_mat]
             lookup = {n: i for i, n in enumerate(slot_names)}
             mat_of_face = np.array([lookup.get(n, 0) for n in names_of], np.int32)
-            del src_index
         mesh.polygons.foreach_set("material_index", mat_of_face)
         mesh.update(calc_edges=True)
         mesh.validate(verbose=False)
