@@ -295,9 +295,6 @@ class _Rows:
         keep = f > 0
         r_idx, s_loc, f = r_idx[keep], s_loc[keep], f[keep]
 
-        # Visibility, adaptively: a first pass of up to 4 stratified rays per pair; pairs whose rays
-        # disagree (a shadow boundary) get the shooter's full count of stratified rays on top.
-        # Patterns are rotated per pair (Cranley-Patterson) so they do not alias into bands.
         k_full = self.samples[shooters]
         centroid = np.where(h.patch_is_quad[shooters, None], poly.mean(axis=1),
                             poly[:, :3].mean(axis=1))
@@ -339,10 +336,9 @@ class _Rows:
         n_pair, n_elem, n_val = self._near_field(shooters, n_s, r_idx[near_idx], s_loc[near_idx], rng)
         n_recv = r_idx[near_idx][n_pair]
         n_shooter = s_loc[near_idx][n_pair]
+        # Pairs are sorted by shooter and the expansions keep their order: slice rows directly.
         f_shooter = s_loc[f_pair]
         f_recv = r_idx[f_pair]
-        order = np.argsort(f_shooter, kind="stable")
-        f_shooter, f_recv, f_elem, f_val = f_shooter[order], f_recv[order], f_elem[order], f_val[order]
         f_starts = np.searchsorted(f_shooter, np.arange(len(shooters) + 1))
         n_starts = np.searchsorted(n_shooter, np.arange(len(shooters) + 1))
         fresh = {}
@@ -387,8 +383,7 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
     # Unshot radiance per element corner (E, 4, 3); an element's unshot is the w-weighted mean.
     corner_unshot = h.patch_emission[h.element_patch][:, None, :] + reflected[ev]
     corner_unshot[h.element_nverts == 3, 3] = 0.0
-    patch_order = np.argsort(h.element_patch, kind="stable")
-    patch_start = np.searchsorted(h.element_patch[patch_order], np.arange(h.n_patches + 1))
+    patch_order, patch_start = rows.patch_order, rows.patch_start
 
     def patch_power():
         a = h.element_area[:, None] * np.einsum("ek,ekc->ec", w, corner_unshot)
