@@ -1,17 +1,17 @@
 """One bake, end to end: validate → hierarchy → Embree scene → direct light → solve → output."""
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import logging
 import time
 from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
 
-from .hierarchy import Hierarchy, build_hierarchy
+from .hierarchy import Hierarchy, build_hierarchy, refine
 from .lights import direct_irradiance
 from .raycast import RayCaster
 from .scene import Scene, validate
 from .settings import BakeSettings
-from .solver import LUMINANCE, Solution, solve
+from .solver import LUMINANCE, Solution, gather, solve
 from .tolerances import TOLERANCES
 
 log = logging.getLogger(__name__)
@@ -116,16 +116,45 @@ def _direct(scene, h, caster, settings, tol):
                              far=10.0 * h.diagonal)
 
 
-def _sharp_faces(h, E_direct, threshold):
-    """Input faces holding an element whose corners' direct light differs by more than
-    ``threshold`` × (the element's brightest corner + 1 % of the scene's brightest)."""
-    lum = E_direct @ LUMINANCE
+def _split_mask(h, radiance, settings):
+    """Side-0 elements to split: corners' luminance differs by more than the relative threshold
+    of the brightest corner and the absolute floor (a fraction of the scene's mean), on either
+    side; largest differences first within the element budget."""
+    lum = radiance @ LUMINANCE
+    E0 = h.n_elements // 2
+    nv = h.element_nverts
     corner = lum[h.element_vertices]
-    corner = np.where(np.arange(4)[None, :] < h.element_nverts[:, None], corner, corner[:, :1])
+    corner = np.where(np.arange(4)[None, :] < nv[:, None], corner, corner[:, :1])
     spread = corner.max(axis=1) - corner.min(axis=1)
-    floor = 0.01 * lum.max() if len(lum) else 0.0
-    sharp = spread > threshold * (corner.max(axis=1) + floor)
-    return np.unique(h.element_face[sharp])
+    mean_e = corner.mean(axis=1)
+    lit = mean_e > 0
+    ref = (float((h.element_area[lit] * mean_e[lit]).sum() / h.element_area[lit].sum())
+           if lit.any() else 0.0)
+    want = (spread > settings.subdivision_threshold * corner.max(axis=1)) & \
+           (spread > settings.subdivision_floor * ref) & (spread > 0)
+    want = want[:E0] | want[E0:]
+    score = np.maximum(spread[:E0], spread[E0:]) / max(ref, 1e-300)
+    want &= h.leaves.level < min(settings.max_depth, h.grid.depth)
+    room = (settings.element_budget - E0) // 3
+    idx = np.flatnonzero(want)
+    if len(idx) > room:
+        idx = idx[np.argsort(-score[idx], kind="stable")[:max(room, 0)]]
+    out = np.zeros(E0, bool)
+    out[idx] = True
+    return out
+
+
+def _carry(ref, old_values, new_values_at_new):
+    """Values on a refined hierarchy: old receivers keep theirs, new ones get ``new_values_at_new``
+    (or, when None, the interpolation from the old elements)."""
+    old = ref.old_receiver
+    out = np.zeros((len(old),) + old_values.shape[1:])
+    keep = old >= 0
+    out[keep] = old_values[old[keep]]
+    if new_values_at_new is None:
+        new_values_at_new = np.einsum("nk,nkc->nc", ref.interp_weights, old_values[ref.interp_receivers])
+    out[ref.new_receivers] = new_values_at_new
+    return out
 
 
 def auto_sizes(scene: Scene, settings: BakeSettings):
@@ -166,7 +195,7 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     scene, more = validate(scene, settings.skip_degenerate, tol)
     warnings += more
     element_size, patch_size = auto_sizes(scene, settings)
-    h = build_hierarchy(scene, element_size, patch_size, tol)
+    h = build_hierarchy(scene, element_size, patch_size, tol, depth=settings.max_depth)
     seconds["hierarchy"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -178,30 +207,64 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     try:
         t = time.perf_counter()
         E_direct = _direct(scene, h, caster, settings, tol)
-        # Adaptive refinement where Blender lights cast sharp light: faces with an element whose
-        # corners' direct light differs a lot (a sun patch's edge) are split finer, so the edge
-        # lands on small elements and does not smear into its neighbours' indirect light.
-        refine = np.zeros(scene.geometry.n_faces, np.int64)
-        for _ in range(settings.refine_levels if len(scene.lights) else 0):
-            faces = _sharp_faces(h, E_direct, settings.refine_threshold)
-            faces = faces[refine[faces] < settings.refine_levels]
-            if len(faces) == 0:
+        # Adaptive subdivision, first by direct light (cheap: only new vertices are lit): elements
+        # across which Blender lights change fast (a shadow edge) are split before the solve, so
+        # they shoot their sharp light from small elements.
+        for _ in range(settings.max_depth if len(scene.lights) else 0):
+            lit = h.receiver_emission + h.receiver_rho * E_direct / np.pi
+            split = _split_mask(h, lit, settings)
+            if not split.any():
                 break
-            refine[faces] += 1
-            h = build_hierarchy(scene, element_size, patch_size, tol, face_refine=refine)
-            E_direct = _direct(scene, h, caster, settings, tol)
+            ref = refine(scene, h, split, tol)
+            h = ref.hierarchy
+            new = ref.new_receivers
+            e_new = (direct_irradiance(scene.lights, h.receiver_point[new], h.receiver_normal[new],
+                                       caster, tol.ray_offset * h.diagonal, settings.light_samples,
+                                       np.random.default_rng(settings.seed + 2 + len(new)),
+                                       far=10.0 * h.diagonal))
+            E_direct = _carry(ref, E_direct, e_new)
         seconds["direct"] = time.perf_counter() - t
         report(0.05, f"{h.n_patches // 2} patches, {h.n_elements // 2} elements; direct light done")
 
         t = time.perf_counter()
         sol = solve(h, E_direct, caster, settings,
-                    progress=lambda f, m: report(0.05 + 0.95 * f, m),
+                    progress=lambda f, m: report(0.05 + 0.85 * f, m),
                     should_cancel=should_cancel, tol=tol)
         seconds["form_factors"] = sol.seconds_form_factors
         seconds["solve"] = time.perf_counter() - t - sol.seconds_form_factors
+
+        # Then by the solved radiance (Cohen et al. 1986): split where it changes fast — indirect
+        # shadows, contact lines — and let only the new vertices gather from every patch.
+        t = time.perf_counter()
+        L = sol.receiver_radiance
+        reached = sol.gathered
+        passes = 0
+        for level in range(settings.max_depth if settings.element_output else 0):
+            split = _split_mask(h, L, settings)
+            if not split.any():
+                break
+            ref = refine(scene, h, split, tol)
+            h = ref.hierarchy
+            new = ref.new_receivers
+            E_direct = _carry(ref, E_direct, np.zeros((len(new), 3)) if len(scene.lights) == 0 else
+                              direct_irradiance(scene.lights, h.receiver_point[new],
+                                                h.receiver_normal[new], caster,
+                                                tol.ray_offset * h.diagonal, settings.light_samples,
+                                                np.random.default_rng(settings.seed + 3 + level),
+                                                far=10.0 * h.diagonal))
+            L = _carry(ref, L, None)
+            reached = _carry(ref, reached[:, None].astype(np.float64), None)[:, 0] > 0
+            L[new] = gather(h, L, new, E_direct[new], caster, settings, ambient=sol.ambient,
+                            reached=reached, should_cancel=should_cancel, tol=tol)
+            reached[new] = L[new].max(axis=1) > 0
+            passes += 1
+            report(0.9 + 0.1 * (level + 1) / settings.max_depth,
+                   f"subdivided: {h.n_elements // 2} elements")
+        seconds["subdivide"] = time.perf_counter() - t
         rays = caster.rays_cast
     finally:
         caster.close()
+    sol = replace(sol, receiver_radiance=L, gathered=reached)
 
     if sol.unshot_fraction > settings.unshot_threshold:
         warnings.append(f"Stopped at the shot/time limit with {sol.unshot_fraction:.1%} of the power "
@@ -217,4 +280,5 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
                      patch_size=patch_size, warnings=tuple(warnings),
                      escaped_fraction=sol.escaped_fraction)
     log.info("bake: %s", rep.summary())
+    report(1.0, "done")
     return BakeResult(scene, h, sol, corner, side, rep)

@@ -4,7 +4,7 @@ Nothing here knows Blender; the adapter in ``operators/`` fills these from the d
 CLI, the tests and the benchmarks may build them directly.
 """
 from dataclasses import dataclass, field
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 
@@ -95,11 +95,19 @@ class Materials:
     emission : (m, 3) float64
         Emitted radiance per RGB band (W m⁻² sr⁻¹ in Blender's units: an Emission shader of
         strength S and colour c emits c·S from both sides).
+    transmittance : (m, 3) float64
+        Diffuse transmittance per band (Translucent BSDF): the part of the light arriving on one
+        side that leaves from the other; ``reflectance + transmittance < 1``. Zeros if omitted.
     """
 
     names: Tuple[str, ...]
     reflectance: np.ndarray
     emission: np.ndarray
+    transmittance: Optional[np.ndarray] = None
+
+    def __post_init__(self):
+        if self.transmittance is None:
+            object.__setattr__(self, "transmittance", np.zeros_like(np.asarray(self.reflectance, np.float64)))
 
 
 @dataclass(frozen=True)
@@ -236,12 +244,28 @@ def validate(scene: Scene, skip_degenerate: bool = False, tol: Tolerances = TOLE
             " have vertices with NaN or infinite coordinates (check the object's transform and "
             "modifiers); nothing was baked")
     for arr, what in ((scene.materials.reflectance, "reflectance"),
-                      (scene.materials.emission, "emission")):
+                      (scene.materials.emission, "emission"),
+                      (scene.materials.transmittance, "transmittance")):
         finite = np.isfinite(arr).all(axis=1)
         if not finite.all():
             bad = [scene.materials.names[i] for i in np.flatnonzero(~finite)]
             raise InvalidGeometryError(
                 f"Material(s) {', '.join(repr(b) for b in bad)} have a non-finite {what}")
+    mats = scene.materials
+    negative = ((mats.reflectance < 0) | (mats.emission < 0) | (mats.transmittance < 0)).any(axis=1)
+    if negative.any():
+        bad = [mats.names[i] for i in np.flatnonzero(negative)]
+        raise InvalidGeometryError(
+            f"Material(s) {', '.join(repr(b) for b in bad)} have a negative reflectance, "
+            "transmittance or emission in some colour band; nothing was baked")
+    # ρ + τ ≥ 1 scatters at least all the light a surface receives: the solve would not converge.
+    over = (mats.reflectance + mats.transmittance >= 1).any(axis=1)
+    if over.any():
+        bad = [mats.names[i] for i in np.flatnonzero(over)]
+        raise InvalidGeometryError(
+            f"Material(s) {', '.join(repr(b) for b in bad)} have reflectance + transmittance ≥ 1 "
+            "in some colour band (they would scatter all the light they receive or more); lower "
+            "their colours; nothing was baked")
     if len(scene.lights) and not (np.isfinite(scene.lights.position).all()
                                   and np.isfinite(scene.lights.power).all()):
         raise InvalidGeometryError("A light has a NaN or infinite position or power")

@@ -6,6 +6,8 @@ from .errors import InvalidSettingsError
 
 #: Values accepted by :attr:`BakeSettings.side_output`.
 SIDE_OUTPUT_MODES = ("AUTO", "FRONT")
+#: Values accepted by :attr:`BakeSettings.form_factor_method`.
+FORM_FACTOR_METHODS = ("HYBRID", "HEMICUBE", "MONTE_CARLO")
 
 
 @dataclass(frozen=True)
@@ -38,11 +40,29 @@ class BakeSettings:
         ``"FRONT"``: each face shows the side its normal points to, as Cycles' bake does;
         ``"AUTO"``: the same, except faces whose front side is unlit while the back side is lit
         (a floor with flipped normals in a closed room) show their back side.
-    refine_levels : int
-        Times a face whose elements see a sharp change of direct light (a shadow edge) may be
-        subdivided again (each time halving its elements); 0 disables adaptive refinement.
-    refine_threshold : float
-        Relative difference of direct light across an element that triggers refinement.
+    max_depth : int
+        Quadtree levels an element may be split below its base size where the light changes fast
+        (each level halves its edges); 0 keeps the uniform mesh of ``element_size``.
+    subdivision_threshold : float
+        Split an element when the luminance of its corners differs by more than this fraction of
+        its brightest corner…
+    subdivision_floor : float
+        …and by more than this fraction of the scene's mean exitant luminance (so dark corners,
+        where a large relative difference is invisible, do not over-refine).
+    element_budget : int
+        Most elements (per side) adaptive subdivision may create; the largest differences are
+        split first.
+    element_output : bool
+        The output shows elements (refined copies, lightmaps), so the radiance is refined after the
+        solve where it changes fast. Attribute output on the input mesh shows only the input
+        corners, whose values this does not change, so it is skipped there.
+    form_factor_method : str
+        ``"HYBRID"`` (analytic point-to-polygon form factor × ray-cast visibility, Baum et al.
+        1989), ``"HEMICUBE"`` (Cohen & Greenberg 1985, rays through the cells of a hemicube at
+        each shooting patch) or ``"MONTE_CARLO"`` (stratified point-to-area sampling of the
+        shooting patch).
+    hemicube_resolution : int
+        Cells along the top face of a hemicube (``"HEMICUBE"`` only); even.
     skip_degenerate : bool
         Skip zero-area faces (with a warning) instead of refusing the bake.
     form_factor_cache_mb : float
@@ -65,8 +85,13 @@ class BakeSettings:
     shots_per_step: int = 16
     ambient: bool = True
     side_output: str = "AUTO"
-    refine_levels: int = 1
-    refine_threshold: float = 0.7
+    max_depth: int = 3
+    subdivision_threshold: float = 0.25
+    subdivision_floor: float = 0.05
+    element_budget: int = 200000
+    element_output: bool = False
+    form_factor_method: str = "HYBRID"
+    hemicube_resolution: int = 64
     skip_degenerate: bool = False
     form_factor_cache_mb: float = 512.0
     seed: int = 0
@@ -90,10 +115,18 @@ class BakeSettings:
             bad("max_seconds", "must be positive")
         if self.side_output not in SIDE_OUTPUT_MODES:
             bad("side_output", f"must be one of {', '.join(SIDE_OUTPUT_MODES)}")
-        if not 0 <= self.refine_levels <= 6:
-            bad("refine_levels", "must lie between 0 and 6")
-        if not self.refine_threshold > 0:
-            bad("refine_threshold", "must be positive")
+        if not 0 <= self.max_depth <= 6:
+            bad("max_depth", "must lie between 0 and 6")
+        if not self.subdivision_threshold > 0:
+            bad("subdivision_threshold", "must be positive")
+        if not self.subdivision_floor >= 0:
+            bad("subdivision_floor", "must be zero or positive")
+        if int(self.element_budget) < 1:
+            bad("element_budget", "must be at least 1")
+        if self.form_factor_method not in FORM_FACTOR_METHODS:
+            bad("form_factor_method", f"must be one of {', '.join(FORM_FACTOR_METHODS)}")
+        if self.hemicube_resolution < 2 or self.hemicube_resolution % 2:
+            bad("hemicube_resolution", "must be an even number of at least 2")
         if self.threads < 0:
             bad("threads", "must be 0 (all cores) or positive")
 

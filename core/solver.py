@@ -78,6 +78,7 @@ class Solution:
     steps : int — shooting steps (batches)
     rows_computed : int — form-factor rows computed (the rest came from the cache)
     seconds_form_factors : float — time spent computing rows (rays included)
+    gathered : (R,) bool — receivers that light reached
     """
 
     receiver_radiance: np.ndarray
@@ -88,6 +89,7 @@ class Solution:
     steps: int
     rows_computed: int
     seconds_form_factors: float
+    gathered: np.ndarray = None
 
 
 class _Rows:
@@ -120,6 +122,18 @@ class _Rows:
         ratio = (h.patch_size / h.patch_size_target) ** 2
         self.samples = np.clip(np.round(settings.visibility_samples * ratio), 1,
                                settings.visibility_samples).astype(np.int64)
+
+    def gather_rows(self, patches, receivers):
+        """Rows of ``patches`` restricted to ``receivers`` (not cached): for a final gather."""
+        if self.pool is not None and len(patches) > 1:
+            halves = [patches[0::2], patches[1::2]]
+            rngs = self.rng.spawn(2)
+            out = {}
+            for part in self.pool.map(lambda a: self._compute(a[0], a[1], receivers), zip(halves, rngs)):
+                out.update(part)
+        else:
+            out = self._compute(patches, self.rng, receivers)
+        return [out[int(p)] for p in patches]
 
     def get(self, patches):
         """Rows of ``patches``: cached, or computed (split over two threads when there are
@@ -275,15 +289,18 @@ class _Rows:
             pair, elem, coeff = pair[keep], elem[keep], coeff[keep]
         return pair, elem, coeff
 
-    def _compute(self, shooters, rng):
+    def _compute(self, shooters, rng, receivers=None):
         h = self.h
+        shooters = np.asarray(shooters, np.int64)
         poly = h.patch_polygon[shooters]                       # (s, 4, 3)
         n_s = h.patch_normal[shooters]                          # (s, 3)
+        cand = np.arange(h.n_receivers) if receivers is None else np.asarray(receivers, np.int64)
         # Receiver in front of the shooter's side; shooter partly in front of the receiver.
-        d_front = self.r_point @ n_s.T - np.einsum("sj,sj->s", n_s, poly[:, 0])[None, :]
-        ndv = np.einsum("rj,skj->rsk", self.r_normal, poly)
-        d_back = ndv.max(axis=2) - self.r_ndotp[:, None]
+        d_front = self.r_point[cand] @ n_s.T - np.einsum("sj,sj->s", n_s, poly[:, 0])[None, :]
+        ndv = np.einsum("rj,skj->rsk", self.r_normal[cand], poly)
+        d_back = ndv.max(axis=2) - self.r_ndotp[cand][:, None]
         r_idx, s_loc = np.nonzero((d_front > self.eps) & (d_back > self.eps))
+        r_idx = cand[r_idx]
         order = np.argsort(s_loc, kind="stable")
         r_idx, s_loc = r_idx[order], s_loc[order]
 
@@ -354,6 +371,44 @@ class _Rows:
         return fresh
 
 
+def _corner_weights(h):
+    """(E, 4) weights of an element's corners in its mean (quads ¼, triangles ⅓, pad 0)."""
+    return np.where(h.element_nverts[:, None] == 4, 0.25, np.array([[1 / 3, 1 / 3, 1 / 3, 0.0]]))
+
+
+def _twin(h):
+    """(R,) the receiver on the other side of each receiver."""
+    R0 = h.n_receivers // 2
+    return (np.arange(h.n_receivers) + R0) % h.n_receivers
+
+
+def _incident(got, corner_values, w, reachable, ev, R):
+    """(R, 3) Σ F·L over the rows ``got``: what each receiver gathers (radiance units, before
+    reflection) from shooters whose element corners carry ``corner_values`` (E, 4, 3)."""
+    idx = np.concatenate([g[0] for g in got] + [g[3] for g in got])
+    far_e = np.concatenate([g[1] for g in got])
+    elem_mean = np.einsum("ek,ekc->ec", w, corner_values)
+    far_w = np.concatenate([g[2].astype(np.float64) for g in got])[:, None] * elem_mean[far_e]
+    near_e = np.concatenate([g[4] for g in got])
+    near_g = np.concatenate([g[5].astype(np.float64) for g in got]).reshape(-1, 4)
+    # Interpolate over the element corners light can reach: a corner no light ever reached lies
+    # under an object (the floor under a block); the visible part of the element next to it is
+    # lit like its reachable corners, not darkened by the enclosed one.
+    live = reachable[ev[near_e]]
+    g_live = near_g * live
+    s_all, s_live = near_g.sum(axis=1), g_live.sum(axis=1)
+    near_g = np.where((s_live > 0)[:, None],
+                      g_live * (s_all / np.where(s_live > 0, s_live, 1.0))[:, None], near_g)
+    near_w = np.einsum("nk,nkc->nc", near_g, corner_values[near_e])
+    weights = np.concatenate([far_w, near_w])
+    return np.stack([np.bincount(idx, weights[:, c], minlength=R) for c in range(3)], axis=1)
+
+
+def _scatter(h, incident, twin):
+    """Exitant radiance from incident (R, 3): reflected on its side, transmitted to the other."""
+    return h.receiver_rho * incident + (h.receiver_tau * incident)[twin]
+
+
 def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=None,
           tol=TOLERANCES):
     """Shoot until the unshot power falls below ``settings.unshot_threshold`` of the first.
@@ -376,9 +431,10 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
     rows = _Rows(h, caster, settings, tol, rng)
     R, E = h.n_receivers, h.n_elements
     ev = h.element_vertices
-    w = np.where(h.element_nverts[:, None] == 4, 0.25, np.array([[1 / 3, 1 / 3, 1 / 3, 0.0]]))
+    w = _corner_weights(h)
+    twin = _twin(h)
 
-    reflected = h.receiver_rho * direct_irradiance / np.pi
+    reflected = _scatter(h, direct_irradiance / np.pi, twin)
     L = h.receiver_emission + reflected
     # Unshot radiance per element corner (E, 4, 3); an element's unshot is the w-weighted mean.
     corner_unshot = h.patch_emission[h.element_patch][:, None, :] + reflected[ev]
@@ -398,7 +454,8 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
     power = patch_power()
     total0 = float((power @ LUMINANCE).sum())
     escaped = 0.0
-    gathered = direct_irradiance.max(axis=1) > 0     # receivers that light reaches
+    gathered = (direct_irradiance.max(axis=1) > 0)     # receivers that light reaches
+    gathered = gathered | gathered[twin] & (h.receiver_tau.max(axis=1) > 0)[twin]
     reachable = gathered | (h.receiver_emission.max(axis=1) > 0)
     shots = steps = 0
     t_start = time.perf_counter()
@@ -419,32 +476,14 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
         chosen = chosen[lum[chosen] > 0]
         dL = power[chosen] / h.patch_area[chosen, None]
         got = rows.get([int(p) for p in chosen])
-        # Far field: each element's mean unshot radiance; near field: interpolated per sub-polygon.
-        idx = np.concatenate([g[0] for g in got] + [g[3] for g in got])
-        far_e = np.concatenate([g[1] for g in got])
-        elem_unshot = np.einsum("ek,ekc->ec", w, corner_unshot)
-        far_w = np.concatenate([g[2].astype(np.float64) for g in got])[:, None] * elem_unshot[far_e]
-        near_e = np.concatenate([g[4] for g in got])
-        near_g = np.concatenate([g[5].astype(np.float64) for g in got]).reshape(-1, 4)
-        # Interpolate over the element corners light can reach: a corner no light ever reached
-        # lies under an object (the floor under a block); the visible part of the element next to
-        # it is lit like its reachable corners, not darkened by the enclosed one.
-        live = reachable[ev[near_e]]
-        g_live = near_g * live
-        s_all, s_live = near_g.sum(axis=1), g_live.sum(axis=1)
-        near_g = np.where((s_live > 0)[:, None],
-                          g_live * (s_all / np.where(s_live > 0, s_live, 1.0))[:, None], near_g)
-        near_w = np.einsum("nk,nkc->nc", near_g, corner_unshot[near_e])
-        weights = np.concatenate([far_w, near_w])
+        incident = _incident(got, corner_unshot, w, reachable, ev, R)
         for p in chosen:
             corner_unshot[patch_order[patch_start[p]:patch_start[p + 1]]] = 0.0
-        inc = np.stack([np.bincount(idx, weights[:, c], minlength=R) for c in range(3)],
-                       axis=1).astype(np.float64)
         # What did not land on a surface left the scene (a window, a wall's outer side).
         shot = float((h.patch_area[chosen, None] * dL @ LUMINANCE).sum())
-        landed = float((receiver_weight @ inc) @ LUMINANCE)
+        landed = float((receiver_weight @ incident) @ LUMINANCE)
         escaped += max(0.0, shot - landed)
-        inc *= h.receiver_rho
+        inc = _scatter(h, incident, twin)
         L += inc
         gathered |= inc.max(axis=1) > 0
         reachable |= gathered
@@ -468,7 +507,8 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
         active = gathered[ev].any(axis=1)
         area = h.element_area[active].sum()
         if area > 0:
-            rho_bar = (h.element_area[active, None] * h.patch_rho[h.element_patch[active]]).sum(0) / area
+            albedo = h.patch_rho[h.element_patch[active]] + h.receiver_tau[ev[active, 0]]
+            rho_bar = (h.element_area[active, None] * albedo).sum(0) / area
             ambient = power.sum(axis=0) / area / np.maximum(1 - rho_bar, 1e-3)
             L = L + np.where(gathered[:, None], h.receiver_rho * ambient[None, :], 0.0)
     remaining = float((power @ LUMINANCE).sum())
@@ -478,5 +518,63 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
         rows.pool.shutdown(wait=False)
     kept = total0 - escaped
     return Solution(receiver_radiance=L, unshot_fraction=remaining / kept if kept > 0 else 0.0,
-                    escaped_fraction=escaped / total0 if total0 > 0 else 0.0, ambient=ambient, shots=shots, steps=steps, rows_computed=rows.computed,
-                    seconds_form_factors=rows.seconds)
+                    escaped_fraction=escaped / total0 if total0 > 0 else 0.0, ambient=ambient,
+                    shots=shots, steps=steps, rows_computed=rows.computed,
+                    seconds_form_factors=rows.seconds, gathered=gathered)
+
+
+def gather(h, radiance, receivers, direct_irradiance, caster, settings, ambient=None,
+           reached=None, should_cancel=None, tol=TOLERANCES):
+    """Final gather at ``receivers``: their exitant radiance from every patch at once.
+
+    Used after adaptive subdivision (Cohen et al. 1986): the new element vertices gather the
+    converged radiance of every shooter's elements instead of re-solving.
+
+    Parameters
+    ----------
+    h : Hierarchy
+    radiance : (R, 3) float64 — current exitant radiance at every receiver (shooters' corners;
+        the gathering receivers' own entries are only used through the shooters they belong to)
+    receivers : (n,) int64 — receivers to gather at; both sides of each must be included when
+        their material transmits
+    direct_irradiance : (n, 3) float64 — Blender lights' irradiance at ``receivers``
+    ambient : (3,) float64 or None — Cohen's ambient radiance of the solve, added where light
+        reached
+    reached : (R,) bool or None — receivers that light reached (for the near-field corner mask)
+
+    Returns
+    -------
+    (n, 3) float64 exitant radiance at ``receivers``.
+    """
+    receivers = np.asarray(receivers, np.int64)
+    R = h.n_receivers
+    if len(receivers) == 0:
+        return np.zeros((0, 3))
+    rng = np.random.default_rng(settings.seed + 7)
+    rows = _Rows(h, caster, settings, tol, rng)
+    ev = h.element_vertices
+    w = _corner_weights(h)
+    corner = radiance[ev] * (w[:, :, None] > 0)
+    reachable = (radiance.max(axis=1) > 0) if reached is None else reached
+    incident = np.zeros((R, 3))
+    batch = max(1, settings.shots_per_step * 4)
+    patches = np.flatnonzero(np.bincount(h.element_patch, (corner.max(axis=(1, 2)) > 0),
+                                         minlength=h.n_patches) > 0)
+    try:
+        for a in range(0, len(patches), batch):
+            if should_cancel is not None and should_cancel():
+                raise BakeCancelled("Bake cancelled; nothing was written")
+            got = rows.gather_rows(patches[a:a + batch], receivers)
+            incident += _incident(got, corner, w, reachable, ev, R)
+    finally:
+        if rows.pool is not None:
+            rows.pool.shutdown(wait=False)
+    full = np.zeros((R, 3))
+    full[receivers] = direct_irradiance / np.pi
+    incident += full
+    twin = _twin(h)
+    out = h.receiver_emission + _scatter(h, incident, twin)
+    if ambient is not None:
+        lit = incident.max(axis=1) > 0
+        out = out + np.where(lit[:, None], h.receiver_rho * np.asarray(ambient)[None, :], 0.0)
+    return out[receivers]

@@ -78,6 +78,8 @@ def bake(scene=None, progress=None, should_cancel=None, **kwargs):
     ctx = _Context(scene)
     export = adapter.export_scene(ctx, selected_only=out["selected_only"])
     refined = out["output"] == "REFINED_COPY"
+    if refined and not settings.element_output:
+        settings = settings.with_(element_output=True)   # the copies show every element
     adapter.check_writable(export, out["attribute_name"], refined)
     result = bake_scene(export.scene, settings, progress=progress, should_cancel=should_cancel)
 
