@@ -26,6 +26,33 @@ def setting_props():
             name="Stop at Unshot", description="Stop when the unshot energy falls below this "
             "fraction of the emitted energy", default=_DEFAULT.unshot_threshold * 100, min=0.001,
             max=50.0, subtype="PERCENTAGE"),
+        "max_depth": IntProperty(
+            name="Subdivision Depth", description="Times an element may be split in four where "
+            "the light changes fast (shadow edges, contact lines); 0 keeps a uniform mesh",
+            default=_DEFAULT.max_depth, min=0, max=6),
+        "subdivision_threshold": FloatProperty(
+            name="Subdivision Threshold", description="Split an element when its corners' "
+            "brightness differs by more than this share of its brightest corner (and by more "
+            "than the floor below)", default=_DEFAULT.subdivision_threshold * 100, min=1.0,
+            max=100.0, subtype="PERCENTAGE"),
+        "subdivision_floor": FloatProperty(
+            name="Subdivision Floor", description="…and by more than this share of the scene's "
+            "mean brightness, so dark corners do not over-refine",
+            default=_DEFAULT.subdivision_floor * 100, min=0.0, max=100.0, subtype="PERCENTAGE"),
+        "element_budget": IntProperty(
+            name="Element Budget", description="Most elements subdivision may create (largest "
+            "differences first)", default=_DEFAULT.element_budget, min=1),
+        "form_factor_method": EnumProperty(
+            name="Form Factors", description="How the light exchanged between surfaces is computed",
+            items=[("HYBRID", "Hybrid (Analytic)", "Exact point-to-polygon form factors with "
+                    "ray-cast shadows (Baum et al. 1989): accurate near surfaces"),
+                   ("HEMICUBE", "Hemicube", "Rays through a hemicube's cells at each shooting "
+                    "patch (Cohen & Greenberg 1985): the historical baseline"),
+                   ("MONTE_CARLO", "Monte Carlo", "Stratified point-to-area sampling of each "
+                    "shooting patch")], default=_DEFAULT.form_factor_method),
+        "hemicube_resolution": IntProperty(
+            name="Hemicube Resolution", description="Cells along a hemicube's top face (even)",
+            default=_DEFAULT.hemicube_resolution, min=2, max=1024, step=2),
         "max_shots": IntProperty(name="Max Shots", description="Hard limit on patches shot",
                                  default=_DEFAULT.max_shots, min=1),
         "max_seconds": FloatProperty(name="Time Limit", description="Hard limit on the solve's "
@@ -67,6 +94,12 @@ def core_settings(values):
         max_seconds=float(values["max_seconds"]),
         side_output=values["side_output"],
         skip_degenerate=bool(values["skip_degenerate"]),
+        max_depth=int(values["max_depth"]),
+        subdivision_threshold=float(values["subdivision_threshold"]) / 100.0,
+        subdivision_floor=float(values["subdivision_floor"]) / 100.0,
+        element_budget=int(values["element_budget"]),
+        form_factor_method=values["form_factor_method"],
+        hemicube_resolution=int(values["hemicube_resolution"]) // 2 * 2 or 2,
     )
 
 

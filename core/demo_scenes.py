@@ -150,3 +150,54 @@ def to_scene(specs: List[MeshSpec], materials: Dict[str, Tuple[tuple, tuple]],
     mats = Materials(names, np.array([materials[n][0] for n in names], np.float64),
                      np.array([materials[n][1] for n in names], np.float64))
     return Scene(geo, mats, lights)
+
+
+#: Materials of :func:`shadow_room`: name → (reflectance RGB, emitted radiance RGB).
+SHADOW_MATERIALS: Dict[str, Tuple[tuple, tuple]] = {
+    "Wall": ((0.7, 0.7, 0.7), (0.0, 0.0, 0.0)),
+    "Floor": ((0.6, 0.55, 0.5), (0.0, 0.0, 0.0)),
+    "Box": ((0.5, 0.5, 0.6), (0.0, 0.0, 0.0)),
+    "Lamp": ((0.0, 0.0, 0.0), (60.0, 60.0, 60.0)),
+}
+
+
+def _box_on_floor(name, x0, y0, x1, y1, height, material="Box"):
+    """Four sides and a top (no bottom: it stands on the floor), normals outward."""
+    a, b, c, d = (x0, y0), (x1, y0), (x1, y1), (x0, y1)
+    quads = [
+        [(*a, 0), (*b, 0), (*b, height), (*a, height)],
+        [(*b, 0), (*c, 0), (*c, height), (*b, height)],
+        [(*c, 0), (*d, 0), (*d, height), (*c, height)],
+        [(*d, 0), (*a, 0), (*a, height), (*d, height)],
+        [(*a, height), (*b, height), (*c, height), (*d, height)],
+    ]
+    verts = np.array([p for q in quads for p in q], np.float64)
+    return MeshSpec(name, verts, np.arange(20).reshape(5, 4), material)
+
+
+def shadow_room(floor_resolution=4, wall_resolution=4):
+    """Sharp shadows: two boxes on the floor of a closed 3 × 3 × 2.4 m room under a small lamp.
+
+    The lamp is a 0.25 m square emitter 0.1 m under the ceiling, facing down (mesh emission is
+    two-sided, as in Cycles). The floor is its own ``floor_resolution``² grid so a benchmark can
+    compare it with a much denser copy. Returns (specs, materials).
+    """
+    sx, sy, sz = 3.0, 3.0, 2.4
+    walls = {
+        "Front": [(0, 0, 0), (0, 0, sz), (sx, 0, sz), (sx, 0, 0)],
+        "Back": [(0, sy, 0), (sx, sy, 0), (sx, sy, sz), (0, sy, sz)],
+        "Left": [(0, 0, 0), (0, sy, 0), (0, sy, sz), (0, 0, sz)],
+        "Right": [(sx, 0, 0), (sx, 0, sz), (sx, sy, sz), (sx, sy, 0)],
+        "Ceiling": [(0, 0, sz), (0, sy, sz), (sx, sy, sz), (sx, 0, sz)],
+    }
+    specs = [MeshSpec("Floor", *grid_quad([(0, 0, 0), (sx, 0, 0), (sx, sy, 0), (0, sy, 0)],
+                                          floor_resolution, floor_resolution), "Floor")]
+    specs += [MeshSpec(n, *grid_quad(c, wall_resolution, wall_resolution), "Wall")
+              for n, c in walls.items()]
+    specs.append(_box_on_floor("BoxA", 0.7, 0.8, 1.3, 1.4, 0.6))
+    specs.append(_box_on_floor("BoxB", 1.8, 1.6, 2.2, 2.3, 0.9))
+    h = 0.125
+    lamp = np.array([(1.5 - h, 1.5 - h, sz - 0.1), (1.5 - h, 1.5 + h, sz - 0.1),
+                     (1.5 + h, 1.5 + h, sz - 0.1), (1.5 + h, 1.5 - h, sz - 0.1)])
+    specs.append(MeshSpec("Lamp", lamp, np.array([[0, 1, 2, 3]]), "Lamp"))
+    return specs, SHADOW_MATERIALS

@@ -64,6 +64,15 @@ class FaceGrid:
         """Bound on a lattice coordinate + 1, for integer keys."""
         return int(max(self.nu.max(initial=1), self.nv.max(initial=1))) * self.scale + 1
 
+    def triangles(self):
+        """The faces as triangles for the ray caster: (t, 3, 3) and the face of each (t,).
+
+        Every face's (0, 1, 2) first, then the (0, 2, 3) halves of the quads."""
+        c = self.corners
+        quads = np.flatnonzero(self.is_quad)
+        tris = np.concatenate([c[:, [0, 1, 2]], c[quads][:, [0, 2, 3]]])
+        return tris, np.concatenate([np.arange(len(c)), quads])
+
     def lattice_to_world(self, face, A, B):
         """World points of lattice coordinates ``(A, B)`` on ``face`` (all (k,))."""
         c = self.corners[face]
@@ -272,7 +281,8 @@ class Hierarchy:
         """
         grid = self.grid
         face = np.asarray(face, np.int64)
-        x = np.asarray(lattice, np.float64).copy()
+        x0 = np.asarray(lattice, np.float64)
+        x = x0.copy()
         # Nudge towards the face's centre so points on edges fall inside one cell.
         S = grid.scale
         q = grid.is_quad[face]
@@ -293,8 +303,9 @@ class Hierarchy:
             s = S >> level
             fx, fy = x[todo, 0] / s, x[todo, 1] / s
             i, j = np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64)
-            du, dv = fx - i, fy - j
-            dn = (~q[todo]) & (du + dv > 1.0)
+            dn = (~q[todo]) & ((fx - i) + (fy - j) > 1.0)
+            # Weights from the exact point (the nudge only picks the cell).
+            du, dv = x0[todo, 0] / s - i, x0[todo, 1] / s - j
             key = _leaf_key(grid, face[todo], np.full(len(todo), level), i, j, dn)
             pos = np.minimum(np.searchsorted(sorted_keys, key), len(sorted_keys) - 1)
             hit = sorted_keys[pos] == key

@@ -81,6 +81,18 @@ class BakeResult:
     face_side: np.ndarray
     report: BakeReport
 
+    def radiance_at(self, face, points):
+        """Exitant radiance (k, 3) of the shown side at world ``points`` (k, 3) lying on input
+        faces ``face`` (k,): interpolated over the element holding each point (zero off the face).
+        """
+        h = self.hierarchy
+        face = np.asarray(face, np.int64)
+        elem, wts = h.locate(face, h.grid.world_to_lattice(face, np.asarray(points, np.float64)))
+        side = self.face_side[face].astype(np.int64)
+        e = np.maximum(elem, 0) + side * (h.n_elements // 2)
+        vals = np.einsum("kc,kcj->kj", wts, self.solution.receiver_radiance[h.element_vertices[e]])
+        return np.where((elem >= 0)[:, None], vals, 0.0)
+
 
 #: AUTO shows the back side of a face whose front side gets less than this fraction of its light.
 _AUTO_FLIP_RATIO = 0.01
@@ -144,6 +156,15 @@ def _split_mask(h, radiance, settings):
     return out
 
 
+def _scatter_direct(h, receivers, e_direct):
+    """Exitant radiance at ``receivers`` from their direct irradiance alone (both sides)."""
+    full = np.zeros((h.n_receivers, 3))
+    full[receivers] = e_direct / np.pi
+    R0 = h.n_receivers // 2
+    twin = (np.arange(h.n_receivers) + R0) % h.n_receivers
+    return (h.receiver_rho * full + (h.receiver_tau * full)[twin])[receivers]
+
+
 def _carry(ref, old_values, new_values_at_new):
     """Values on a refined hierarchy: old receivers keep theirs, new ones get ``new_values_at_new``
     (or, when None, the interpolation from the old elements)."""
@@ -199,30 +220,42 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     seconds["hierarchy"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    corners = scene.geometry.corners()
-    tris = np.concatenate([corners[:, [0, 1, 2]], corners[scene.geometry.is_quad][:, [0, 2, 3]]])
+    tris, _ = h.grid.triangles()
     caster = RayCaster(tris, settings.threads)
     seconds["embree"] = time.perf_counter() - t
 
     try:
         t = time.perf_counter()
         E_direct = _direct(scene, h, caster, settings, tol)
-        # Adaptive subdivision, first by direct light (cheap: only new vertices are lit): elements
-        # across which Blender lights change fast (a shadow edge) are split before the solve, so
-        # they shoot their sharp light from small elements.
-        for _ in range(settings.max_depth if len(scene.lights) else 0):
-            lit = h.receiver_emission + h.receiver_rho * E_direct / np.pi
-            split = _split_mask(h, lit, settings)
-            if not split.any():
-                break
-            ref = refine(scene, h, split, tol)
-            h = ref.hierarchy
-            new = ref.new_receivers
-            e_new = (direct_irradiance(scene.lights, h.receiver_point[new], h.receiver_normal[new],
-                                       caster, tol.ray_offset * h.diagonal, settings.light_samples,
-                                       np.random.default_rng(settings.seed + 2 + len(new)),
-                                       far=10.0 * h.diagonal))
-            E_direct = _carry(ref, E_direct, e_new)
+        # Adaptive subdivision, first by the first bounce of light (Blender lights, and one shot
+        # of every emitting patch — cheap: only emitters shoot, only new vertices are lit again):
+        # elements across which it changes fast (a shadow edge, the hot spot on a ceiling next
+        # to a lamp) are split before the solve, so that they shoot the right power.
+        emits = bool((h.receiver_emission > 0).any())
+
+        def first_bounce(hh, receivers, e_direct):
+            if not emits:
+                return hh.receiver_emission[receivers] + _scatter_direct(hh, receivers, e_direct)
+            return gather(hh, hh.receiver_emission, receivers, e_direct, caster, settings, tol=tol)
+
+        if settings.max_depth and (len(scene.lights) or emits):
+            lit = first_bounce(h, np.arange(h.n_receivers), E_direct)
+            # On the input mesh (attribute output) one level is enough for the shooters; outputs
+            # that show elements get every level.
+            for _ in range(settings.max_depth if settings.element_output else 1):
+                split = _split_mask(h, lit, settings)
+                if not split.any():
+                    break
+                ref = refine(scene, h, split, tol)
+                h = ref.hierarchy
+                new = ref.new_receivers
+                e_new = (direct_irradiance(scene.lights, h.receiver_point[new], h.receiver_normal[new],
+                                           caster, tol.ray_offset * h.diagonal, settings.light_samples,
+                                           np.random.default_rng(settings.seed + 2 + len(new)),
+                                           far=10.0 * h.diagonal)
+                         if len(scene.lights) else np.zeros((len(new), 3)))
+                E_direct = _carry(ref, E_direct, e_new)
+                lit = _carry(ref, lit, first_bounce(h, new, E_direct[new]))
         seconds["direct"] = time.perf_counter() - t
         report(0.05, f"{h.n_patches // 2} patches, {h.n_elements // 2} elements; direct light done")
 

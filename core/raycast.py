@@ -1,4 +1,4 @@
-"""The one place embreex is imported: segment visibility on one Embree scene per bake.
+"""The one place embreex is imported: segment visibility and closest hits on one Embree scene.
 
 Coordinates are re-centred and cast to float32 only here, at the Embree boundary.
 """
@@ -30,7 +30,7 @@ def _import_embree():
 
 
 class RayCaster:
-    """Occlusion queries between point pairs against all exported triangles.
+    """Occlusion and closest-hit queries against all exported triangles.
 
     Parameters
     ----------
@@ -76,18 +76,56 @@ class RayCaster:
         -------
         (k,) bool
         """
-        k = len(origins)
-        self.rays_cast += k
-        if k == 0:
+        if len(origins) == 0:
             return np.zeros(0, bool)
+        return self._run_chunked(self._occluded_chunk, origins, targets)
+
+    def _intersect_chunk(self, origins, directions):
+        norm = np.linalg.norm(directions, axis=1)
+        # Unit directions (normalised in float64) so tfar is a length in scene units.
+        dirs = np.ascontiguousarray(directions / np.where(norm > 0, norm, 1.0)[:, None], dtype=np.float32)
+        org = np.ascontiguousarray(origins - self.centre, dtype=np.float32)
+        res = self._scene.run(org, dirs, query="INTERSECT", output=1)
+        prim = np.asarray(res["primID"]).astype(np.int64)
+        prim[norm <= 0] = -1
+        t = np.where(prim >= 0, np.asarray(res["tfar"], dtype=np.float64), np.inf)
+        return prim, t
+
+    def intersect(self, origins, directions):
+        """Closest hit along each ray origins[i] + t·directions[i], t ≥ 0.
+
+        Parameters
+        ----------
+        origins : (k, 3) float64
+            Ray origins, already pushed off their surfaces by the caller (Embree's tnear is 0).
+        directions : (k, 3) float64
+            Ray directions; normalised here, so need not be unit length. A zero direction misses.
+
+        Returns
+        -------
+        prim : (k,) int64
+            Index into the ``triangles`` the caster was built from, −1 on a miss.
+        t : (k,) float64
+            Distance to the hit along the unit direction (scene units), ``inf`` on a miss.
+        """
+        if len(origins) == 0:
+            return np.zeros(0, np.int64), np.zeros(0)
+        return self._run_chunked(self._intersect_chunk, origins, directions)
+
+    def _run_chunked(self, chunk_fn, a, b):
+        """chunk_fn over row spans of (a, b), threaded for big batches; results concatenated."""
+        k = len(a)
+        self.rays_cast += k
         # One embreex call per part; big batches are split over the worker threads.
         parts = max(-(-k // _CHUNK), self.threads if k >= _MIN_SPLIT else 1)
-        if parts == 1 or self._pool is None:
-            return np.concatenate([self._occluded_chunk(origins[a:b], targets[a:b])
-                                   for a, b in _spans(k, parts)])
         spans = _spans(k, parts)
-        return np.concatenate(list(self._pool.map(
-            lambda ab: self._occluded_chunk(origins[ab[0]:ab[1]], targets[ab[0]:ab[1]]), spans)))
+        if parts == 1 or self._pool is None:
+            results = [chunk_fn(a[i:j], b[i:j]) for i, j in spans]
+        else:
+            results = list(self._pool.map(lambda ij: chunk_fn(a[ij[0]:ij[1]], b[ij[0]:ij[1]]), spans))
+        if isinstance(results[0], tuple):
+            return tuple(np.concatenate(parts_) for parts_ in zip(*results))
+        return np.concatenate(results)
 
     def close(self):
         if self._pool is not None:

@@ -86,7 +86,7 @@ class BakeSettings:
     ambient: bool = True
     side_output: str = "AUTO"
     max_depth: int = 3
-    subdivision_threshold: float = 0.25
+    subdivision_threshold: float = 0.4
     subdivision_floor: float = 0.05
     element_budget: int = 200000
     element_output: bool = False

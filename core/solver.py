@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from .errors import BakeCancelled
+from .hemicube import hemicube_cells, local_frames
 from .formfactor import (point_polygon_form_factor, sample_polygons, stratified_unit_square,
                          sub_templates)
 from .tolerances import TOLERANCES
@@ -119,6 +120,12 @@ class _Rows:
         self.patch_order = np.argsort(h.element_patch, kind="stable")
         self.patch_start = np.searchsorted(h.element_patch[self.patch_order],
                                            np.arange(h.n_patches + 1))
+        self.method = settings.form_factor_method
+        self.w = _corner_weights(h)
+        self.receiver_weight = np.bincount(h.element_vertices.ravel(),
+                                           (h.element_area[:, None] * self.w).ravel(),
+                                           minlength=h.n_receivers)
+        self.prim_face = h.grid.triangles()[1]
         ratio = (h.patch_size / h.patch_size_target) ** 2
         self.samples = np.clip(np.round(settings.visibility_samples * ratio), 1,
                                settings.visibility_samples).astype(np.int64)
@@ -195,6 +202,34 @@ class _Rows:
              / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300) ** 2)
         return (seen.reshape(n, k).sum(axis=1), np.full(n, float(k)),
                 (w * seen).reshape(n, k).sum(axis=1), w.reshape(n, k).sum(axis=1))
+
+    def _rows_monte_carlo(self, shooters, n_s, r_idx, s_loc, rng):
+        """Rows by stratified point-to-area Monte Carlo: ``visibility_samples`` points on each
+        shooter (stratified over its elements), kernel cosθr·cosθs/(π r²)·A per visible point."""
+        h = self.h
+        pair, elem, counts = self._expand(shooters, s_loc)
+        k = np.maximum(1, -(-self.samples[shooters][s_loc] // np.maximum(counts, 1)))
+        vals = np.zeros(len(pair))
+        for kk in np.unique(k):
+            sub = np.flatnonzero(k[pair] == kk)
+            _, _, seen_w, _ = self._trace_elements(n_s, r_idx, s_loc, pair[sub], elem[sub], kk, rng)
+            vals[sub] = seen_w / kk * h.element_area[elem[sub]] / np.pi
+        # A point sees at most its whole hemisphere: cap a pair's sum at 1 (the 1/r² kernel next
+        # to a shared edge has unbounded variance).
+        tot = np.bincount(pair, vals, minlength=len(r_idx))
+        vals *= np.where(tot > 1, 1.0 / np.maximum(tot, 1e-300), 1.0)[pair]
+        keep = vals > 0
+        pair, elem, vals = pair[keep], elem[keep], vals[keep]
+        shooter = s_loc[pair]
+        recv = r_idx[pair]
+        starts = np.searchsorted(shooter, np.arange(len(shooters) + 1))
+        empty = np.zeros(0, np.int32)
+        fresh = {}
+        for j, p in enumerate(shooters):
+            a, b = starts[j], starts[j + 1]
+            fresh[int(p)] = (recv[a:b].astype(np.int32), elem[a:b].astype(np.int32),
+                             vals[a:b].astype(np.float32), empty, empty, np.zeros(0, np.float32))
+        return fresh
 
     def _near_field(self, shooters, n_s, r_idx, s_loc, rng):
         """Near pairs at element level, with adaptive sub-polygons.
@@ -290,6 +325,55 @@ class _Rows:
         return pair, elem, coeff
 
     def _compute(self, shooters, rng, receivers=None):
+        if self.method == "HEMICUBE":
+            return self._compute_hemicube(shooters, receivers)
+        return self._compute_analytic(shooters, rng, receivers)
+
+    def _compute_hemicube(self, shooters, receivers=None):
+        """Rows by a hemicube at each shooter's centroid (Cohen, Chen, Wallace, Greenberg 1988):
+        rays through the cells give F patch→element; reciprocity gives element→patch, and a
+        receiver takes the area-weighted mean of its elements'. The patch shoots its mean unshot
+        radiance (one entry per shooter element, weighted by its share of the patch's area)."""
+        h = self.h
+        shooters = np.asarray(shooters, np.int64)
+        cells = hemicube_cells(self.settings.hemicube_resolution)
+        poly = h.patch_polygon[shooters]
+        n_s = h.patch_normal[shooters]
+        centroid = np.where(h.patch_is_quad[shooters, None], poly.mean(axis=1), poly[:, :3].mean(axis=1))
+        frames = local_frames(n_s)                                     # rows t, b, n
+        origin = centroid + n_s * self.offset
+        E0 = h.n_elements // 2
+        fresh = {}
+        for j, p in enumerate(shooters):
+            dirs = cells.directions @ frames[j]                          # (c, 3) world
+            prim, t = self.caster.intersect(np.repeat(origin[j][None], len(dirs), 0), dirs)
+            hit = prim >= 0
+            face = self.prim_face[prim[hit]]
+            pts = origin[j] + dirs[hit] * t[hit, None]
+            side = (np.einsum("ij,ij->i", dirs[hit], h.grid.normal[face]) > 0).astype(np.int64)
+            e0, _ = h.locate(face, h.grid.world_to_lattice(face, pts))
+            ok = e0 >= 0
+            elem = e0[ok] + side[ok] * E0
+            f_pe = np.bincount(elem, cells.delta[hit][ok], minlength=h.n_elements)
+            f_pe[h.element_patch == p] = 0.0
+            # F_r→p = A_p Σ_{e∋r} w F_p→e / Σ_{e∋r} w A_e.
+            acc = np.bincount(h.element_vertices.ravel(), (self.w * f_pe[:, None]).ravel(),
+                              minlength=h.n_receivers)
+            f_rp = h.patch_area[p] * acc / np.maximum(self.receiver_weight, 1e-300)
+            recv = np.flatnonzero(f_rp > 0)
+            if receivers is not None:
+                recv = np.intersect1d(recv, receivers)
+            mine = self.patch_order[self.patch_start[p]:self.patch_start[p + 1]]
+            share = h.element_area[mine] / h.element_area[mine].sum()
+            rr = np.repeat(recv, len(mine))
+            ee = np.tile(mine, len(recv))
+            vv = (f_rp[recv][:, None] * share[None, :]).ravel()
+            empty = np.zeros(0, np.int32)
+            fresh[int(p)] = (rr.astype(np.int32), ee.astype(np.int32), vv.astype(np.float32),
+                             empty, empty, np.zeros(0, np.float32))
+        return fresh
+
+    def _compute_analytic(self, shooters, rng, receivers=None):
         h = self.h
         shooters = np.asarray(shooters, np.int64)
         poly = h.patch_polygon[shooters]                       # (s, 4, 3)
@@ -304,6 +388,8 @@ class _Rows:
         order = np.argsort(s_loc, kind="stable")
         r_idx, s_loc = r_idx[order], s_loc[order]
 
+        if self.method == "MONTE_CARLO":
+            return self._rows_monte_carlo(shooters, n_s, r_idx, s_loc, rng)
         f = np.empty(len(r_idx))
         for a in range(0, len(r_idx), _PAIR_CHUNK):
             b = min(a + _PAIR_CHUNK, len(r_idx))
