@@ -524,8 +524,13 @@ def assemble(scene, grid, leaves, element_size, patch_size, tol=TOLERANCES):
     towards = acc / cnt[:, None] - r_pos
     dist = np.linalg.norm(towards, axis=1)
     local_size = acc_size / cnt
-    shift = np.where(dist > 1e-3 * local_size,
-                     tol.receiver_inset * local_size / np.maximum(dist, 1e-300), 0.0)
+    # At least a few ray offsets: a ray leaves a receiver along its normal by the ray offset, and
+    # on a face meeting another at an acute angle (a pyramid's inner side on the floor) a smaller
+    # inset would put that origin inside the other face. Never more than a quarter of the way
+    # to the elements' centre.
+    inset = np.minimum(np.maximum(tol.receiver_inset * local_size,
+                                  4.0 * tol.ray_offset * float(scene.diagonal)), 0.25 * dist)
+    shift = np.where(dist > 1e-3 * local_size, inset / np.maximum(dist, 1e-300), 0.0)
     r_point = r_pos + towards * shift[:, None]
 
     # Face corners on the lattice.

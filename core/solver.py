@@ -1,4 +1,8 @@
-"""Progressive refinement shooting (Cohen, Chen, Wallace, Greenberg 1988) with hybrid form factors.
+"""Progressive refinement shooting (Cohen, Chen, Wallace, Greenberg 1988).
+
+Form factors (``settings.form_factor_method``): ``HYBRID`` as below; ``HEMICUBE`` — a hemicube of
+rays at each shooter's centroid; ``MONTE_CARLO`` — stratified point-to-area sampling of the
+shooter. All three produce the same rows, so the rest of the solver does not know which ran.
 
 Patches shoot their unshot radiance; element vertices (receivers) gather it through the analytic
 point-to-polygon form factor times a visibility fraction from shadow rays to stratified points on
@@ -121,6 +125,7 @@ class _Rows:
         self.patch_start = np.searchsorted(h.element_patch[self.patch_order],
                                            np.arange(h.n_patches + 1))
         self.method = settings.form_factor_method
+        self._mc = {}
         self.w = _corner_weights(h)
         self.receiver_weight = np.bincount(h.element_vertices.ravel(),
                                            (h.element_area[:, None] * self.w).ravel(),
@@ -203,32 +208,61 @@ class _Rows:
         return (seen.reshape(n, k).sum(axis=1), np.full(n, float(k)),
                 (w * seen).reshape(n, k).sum(axis=1), w.reshape(n, k).sum(axis=1))
 
-    def _rows_monte_carlo(self, shooters, n_s, r_idx, s_loc, rng):
-        """Rows by stratified point-to-area Monte Carlo: ``visibility_samples`` points on each
-        shooter (stratified over its elements), kernel cosθr·cosθs/(π r²)·A per visible point."""
+    def _mc_table(self, receivers):
+        """Monte Carlo form factors by ray casting from the receivers (Malley's method):
+        ``16 × visibility_samples`` stratified cosine-weighted rays per receiver; F_r→e is the
+        share that first hits element e. Bounded and energy-conserving (a receiver's row sums to
+        the share of its rays that hit anything). Returns (receiver, element, F) sorted by the
+        element's patch."""
         h = self.h
-        pair, elem, counts = self._expand(shooters, s_loc)
-        k = np.maximum(1, -(-self.samples[shooters][s_loc] // np.maximum(counts, 1)))
-        vals = np.zeros(len(pair))
-        for kk in np.unique(k):
-            sub = np.flatnonzero(k[pair] == kk)
-            _, _, seen_w, _ = self._trace_elements(n_s, r_idx, s_loc, pair[sub], elem[sub], kk, rng)
-            vals[sub] = seen_w / kk * h.element_area[elem[sub]] / np.pi
-        # A point sees at most its whole hemisphere: cap a pair's sum at 1 (the 1/r² kernel next
-        # to a shared edge has unbounded variance).
-        tot = np.bincount(pair, vals, minlength=len(r_idx))
-        vals *= np.where(tot > 1, 1.0 / np.maximum(tot, 1e-300), 1.0)[pair]
-        keep = vals > 0
-        pair, elem, vals = pair[keep], elem[keep], vals[keep]
-        shooter = s_loc[pair]
-        recv = r_idx[pair]
-        starts = np.searchsorted(shooter, np.arange(len(shooters) + 1))
+        n = 16 * int(self.settings.visibility_samples)
+        rng = np.random.default_rng(self.settings.seed + 11)
+        E0 = h.n_elements // 2
+        recv_all, elem_all, val_all = [], [], []
+        chunk = max(1, (1 << 20) // n)
+        for a in range(0, len(receivers), chunk):
+            rr = receivers[a:a + chunk]
+            base = stratified_unit_square(n, rng)
+            uv = (base[None] + rng.random((len(rr), 1, 2))) % 1.0          # (k, n, 2)
+            rad = np.sqrt(uv[..., 0])
+            phi = 2 * np.pi * uv[..., 1]
+            local = np.stack([rad * np.cos(phi), rad * np.sin(phi), np.sqrt(1 - uv[..., 0])], -1)
+            dirs = np.einsum("knj,kjm->knm", local, local_frames(self.r_normal[rr])).reshape(-1, 3)
+            org = np.repeat(self.r_origin[rr], n, axis=0)
+            prim, t = self.caster.intersect(org, dirs)
+            hit = np.flatnonzero(prim >= 0)
+            face = self.prim_face[prim[hit]]
+            pts = org[hit] + dirs[hit] * t[hit, None]
+            side = (np.einsum("ij,ij->i", dirs[hit], h.grid.normal[face]) > 0).astype(np.int64)
+            e0, _ = h.locate(face, h.grid.world_to_lattice(face, pts))
+            ok = e0 >= 0
+            r_of = np.repeat(rr, n)[hit][ok]
+            e_of = e0[ok] + side[ok] * E0
+            key, count = np.unique(r_of.astype(np.int64) * h.n_elements + e_of, return_counts=True)
+            recv_all.append(key // h.n_elements)
+            elem_all.append(key % h.n_elements)
+            val_all.append(count / n)
+        recv = np.concatenate(recv_all) if recv_all else np.zeros(0, np.int64)
+        elem = np.concatenate(elem_all) if elem_all else np.zeros(0, np.int64)
+        val = np.concatenate(val_all) if val_all else np.zeros(0)
+        order = np.argsort(h.element_patch[elem], kind="stable")
+        recv, elem, val = recv[order], elem[order], val[order]
+        starts = np.searchsorted(h.element_patch[elem], np.arange(h.n_patches + 1))
+        return recv, elem, val, starts
+
+    def _compute_monte_carlo(self, shooters, receivers=None):
+        key = "all" if receivers is None else "subset"
+        if self._mc.get(key) is None:
+            cand = (np.arange(self.h.n_receivers) if receivers is None
+                    else np.asarray(receivers, np.int64))
+            self._mc[key] = self._mc_table(cand)
+        recv, elem, val, starts = self._mc[key]
         empty = np.zeros(0, np.int32)
         fresh = {}
-        for j, p in enumerate(shooters):
-            a, b = starts[j], starts[j + 1]
+        for p in np.asarray(shooters, np.int64):
+            a, b = starts[p], starts[p + 1]
             fresh[int(p)] = (recv[a:b].astype(np.int32), elem[a:b].astype(np.int32),
-                             vals[a:b].astype(np.float32), empty, empty, np.zeros(0, np.float32))
+                             val[a:b].astype(np.float32), empty, empty, np.zeros(0, np.float32))
         return fresh
 
     def _near_field(self, shooters, n_s, r_idx, s_loc, rng):
@@ -327,6 +361,8 @@ class _Rows:
     def _compute(self, shooters, rng, receivers=None):
         if self.method == "HEMICUBE":
             return self._compute_hemicube(shooters, receivers)
+        if self.method == "MONTE_CARLO":
+            return self._compute_monte_carlo(shooters, receivers)
         return self._compute_analytic(shooters, rng, receivers)
 
     def _compute_hemicube(self, shooters, receivers=None):
@@ -388,8 +424,6 @@ class _Rows:
         order = np.argsort(s_loc, kind="stable")
         r_idx, s_loc = r_idx[order], s_loc[order]
 
-        if self.method == "MONTE_CARLO":
-            return self._rows_monte_carlo(shooters, n_s, r_idx, s_loc, rng)
         f = np.empty(len(r_idx))
         for a in range(0, len(r_idx), _PAIR_CHUNK):
             b = min(a + _PAIR_CHUNK, len(r_idx))
@@ -428,10 +462,14 @@ class _Rows:
                     n_rays[sub] += mn
                     seen_w[sub] += msw
                     weight[sub] += mw
+            # Each element's part of the patch's kernel integral is its area × its rays' mean
+            # kernel (elements of one patch differ in size once subdivision has split some).
+            a_e = h.element_area[elem] / np.maximum(n_rays, 1)
+            seen_w, weight = seen_w * a_e, weight * a_e
             W = np.bincount(pair, weight, minlength=len(far))
-            R_ = np.bincount(pair, n_rays, minlength=len(far))
+            A_ = np.bincount(pair, h.element_area[elem], minlength=len(far))
             share = np.where(W[pair] > 0, seen_w / np.where(W[pair] > 0, W[pair], 1.0),
-                             hits / np.maximum(R_[pair], 1))
+                             hits * a_e / np.maximum(A_[pair], 1e-300))
             val = f[far][pair] * share
             keep = val > 0
             f_pair, f_elem, f_val = far[pair[keep]], elem[keep], val[keep]
@@ -569,6 +607,12 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
         shot = float((h.patch_area[chosen, None] * dL @ LUMINANCE).sum())
         landed = float((receiver_weight @ incident) @ LUMINANCE)
         escaped += max(0.0, shot - landed)
+        if settings.strict:
+            # Reciprocity: Σ_r A_r F_r→p / A_p is the part of p's hemisphere that lands on
+            # surfaces, so a shot can never land more power than it sent (3 % slack: the sum is
+            # a quadrature over receivers, about 1 % high in a closed box's corners).
+            assert landed <= shot * (1 + 0.03) + 1e-300, (
+                f"form factors of a shot sum to {landed / max(shot, 1e-300):.4f} > 1")
         inc = _scatter(h, incident, twin)
         L += inc
         gathered |= inc.max(axis=1) > 0
@@ -596,7 +640,8 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
             albedo = h.patch_rho[h.element_patch[active]] + h.receiver_tau[ev[active, 0]]
             rho_bar = (h.element_area[active, None] * albedo).sum(0) / area
             ambient = power.sum(axis=0) / area / np.maximum(1 - rho_bar, 1e-3)
-            L = L + np.where(gathered[:, None], h.receiver_rho * ambient[None, :], 0.0)
+            # Ambient light arrives on both sides alike: reflected and transmitted.
+            L = L + np.where(gathered[:, None], (h.receiver_rho + h.receiver_tau) * ambient[None, :], 0.0)
     remaining = float((power @ LUMINANCE).sum())
     if settings.strict:
         assert np.isfinite(L).all() and (L >= 0).all()
@@ -662,5 +707,6 @@ def gather(h, radiance, receivers, direct_irradiance, caster, settings, ambient=
     out = h.receiver_emission + _scatter(h, incident, twin)
     if ambient is not None:
         lit = incident.max(axis=1) > 0
-        out = out + np.where(lit[:, None], h.receiver_rho * np.asarray(ambient)[None, :], 0.0)
+        out = out + np.where(lit[:, None], (h.receiver_rho + h.receiver_tau)
+                             * np.asarray(ambient)[None, :], 0.0)
     return out[receivers]

@@ -31,7 +31,8 @@ RESULT_COLLECTION = "Radiosity Results"
 #: (Material › Viewport Display › Color) as diffuse reflectance, no emission. Objects without any
 #: material get Cycles' default surface, a diffuse grey of 0.8.
 DEFAULT_REFLECTANCE = (0.8, 0.8, 0.8)
-_MAX_RHO = 0.999
+#: Most that reflectance + transmittance may reach in a band (the solve needs ρ + τ < 1).
+_MAX_ALBEDO = 0.999
 _GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT", "CURVES", "POINTCLOUD"}
 
 
@@ -59,37 +60,45 @@ def _socket_float(node, name, notes, default=0.0):
 
 
 def _read_shader(node, notes, depth=0):
-    """(reflectance, emission, ok) of the shader tree rooted at ``node``."""
+    """(reflectance, emission, transmittance, ok) of the shader tree rooted at ``node``.
+
+    Colours are (3,) float64. ``ok`` is False where the tree holds a shader the bake cannot read.
+    """
+    zero = np.zeros(3)
     if node is None or depth > 16:
-        return np.zeros(3), np.zeros(3), node is None
+        return zero, zero, zero, node is None
     kind = node.bl_idname
     if kind == "NodeReroute":
         link = node.inputs[0].links[0] if node.inputs[0].is_linked else None
         return _read_shader(link.from_node if link else None, notes, depth + 1)
     if kind == "ShaderNodeBsdfPrincipled":
+        # Its transmission lobe is specular (glass), not diffuse: it takes light away from the
+        # diffuse reflection and is not baked as translucency.
         base = _socket_color(node, "Base Color", notes)
         metallic = _socket_float(node, "Metallic", notes)
         transmission = _socket_float(node, "Transmission Weight", notes)
         rho = base * (1 - metallic) * (1 - transmission)
         strength = _socket_float(node, "Emission Strength", notes)
         emission = _socket_color(node, "Emission Color", notes) * strength
-        return rho, emission, True
+        return rho, emission, zero, True
     if kind == "ShaderNodeBsdfDiffuse":
-        return _socket_color(node, "Color", notes), np.zeros(3), True
+        return _socket_color(node, "Color", notes), zero, zero, True
+    if kind == "ShaderNodeBsdfTranslucent":
+        return zero, zero, _socket_color(node, "Color", notes), True
     if kind == "ShaderNodeEmission":
-        return np.zeros(3), _socket_color(node, "Color", notes) * _socket_float(node, "Strength", notes), True
+        return zero, _socket_color(node, "Color", notes) * _socket_float(node, "Strength", notes), zero, True
     if kind in ("ShaderNodeMixShader", "ShaderNodeAddShader"):
         shaders = [s for s in node.inputs if s.type == "SHADER"]
-        parts = []
-        for s in shaders:
-            parts.append(_read_shader(s.links[0].from_node if s.is_linked else None, notes, depth + 1))
+        parts = [_read_shader(s.links[0].from_node if s.is_linked else None, notes, depth + 1)
+                 for s in shaders]
         if kind == "ShaderNodeAddShader":
-            return parts[0][0] + parts[1][0], parts[0][1] + parts[1][1], parts[0][2] and parts[1][2]
-        fac = _socket_float(node, "Fac", notes, 0.5)
-        fac = min(max(fac, 0.0), 1.0)
-        return ((1 - fac) * parts[0][0] + fac * parts[1][0], (1 - fac) * parts[0][1] + fac * parts[1][1],
-                parts[0][2] and parts[1][2])
-    return np.zeros(3), np.zeros(3), False
+            weights = (1.0, 1.0)
+        else:
+            fac = min(max(_socket_float(node, "Fac", notes, 0.5), 0.0), 1.0)
+            weights = (1 - fac, fac)
+        colours = tuple(weights[0] * parts[0][i] + weights[1] * parts[1][i] for i in range(3))
+        return (*colours, parts[0][3] and parts[1][3])
+    return zero, zero, zero, False
 
 
 def _active_output(tree):
@@ -104,31 +113,44 @@ def _active_output(tree):
 
 
 def read_material(material):
-    """Reflectance and emitted radiance of a Blender material.
+    """Reflectance, emitted radiance and diffuse transmittance of a Blender material.
 
     Returns
     -------
-    reflectance : (3,) float64, emission : (3,) float64, problem : str or None
+    reflectance : (3,) float64, emission : (3,) float64, transmittance : (3,) float64,
+    problem : str or None
         ``problem`` says why the material could not be read exactly (None when it could).
+        Reflectance and transmittance are kept non-negative with ``reflectance + transmittance``
+        below 1 in every band (scaled down to 0.999 where a band reaches 1; ``problem`` says so).
     """
+    zero = np.zeros(3)
     if material is None:
-        return np.array(DEFAULT_REFLECTANCE), np.zeros(3), None
+        return np.array(DEFAULT_REFLECTANCE), zero, zero, None
     fallback = np.array(material.diffuse_color[:3], np.float64)
     tree = material.node_tree
     if tree is None:  # Blender 4.2 with use_nodes off: Cycles shows the viewport colour
-        return fallback, np.zeros(3), None
+        return fallback, zero, zero, None
     out = _active_output(tree)
     if out is None or not out.inputs["Surface"].is_linked:
-        return np.zeros(3), np.zeros(3), None   # no surface: black in Cycles
+        return zero, zero, zero, None   # no surface: black in Cycles
     notes = []
-    rho, emission, ok = _read_shader(out.inputs["Surface"].links[0].from_node, notes)
+    rho, emission, tau, ok = _read_shader(out.inputs["Surface"].links[0].from_node, notes)
     if not ok:
-        return fallback, np.zeros(3), ("uses shader nodes the bake cannot read; its viewport "
-                                       "display colour is used as diffuse reflectance")
+        return fallback, zero, zero, ("uses shader nodes the bake cannot read; its viewport "
+                                      "display colour is used as diffuse reflectance")
+    rho, tau = np.maximum(rho, 0.0), np.maximum(tau, 0.0)
+    total = rho + tau
+    over = total >= 1
+    if over.any():
+        # A surface cannot scatter more than it receives.
+        scale = np.where(over, _MAX_ALBEDO / np.where(over, total, 1.0), 1.0)
+        rho, tau = rho * scale, tau * scale
+        if tau.any():
+            notes.append("reflectance + transmittance ≥ 1: both scaled down to 0.999 in total")
+        else:
+            notes.append("reflectance ≥ 1 clamped to 0.999")
     problem = "; ".join(dict.fromkeys(notes)) or None
-    if (rho >= 1).any():
-        problem = (problem + "; " if problem else "") + "reflectance ≥ 1 clamped to 0.999"
-    return np.clip(rho, 0.0, _MAX_RHO), np.maximum(emission, 0.0), problem
+    return rho, np.maximum(emission, 0.0), tau, problem
 
 
 # --------------------------------------------------------------------------------------------
@@ -321,9 +343,9 @@ def export_scene(context, selected_only=False):
     def material_row(material):
         key = material.name if material is not None else None
         if key not in mat_index:
-            rho, emission, problem = read_material(material)
+            rho, emission, tau, problem = read_material(material)
             mat_index[key] = len(mat_rows)
-            mat_rows.append((key or "(no material)", rho, emission))
+            mat_rows.append((key or "(no material)", rho, emission, tau))
             if problem:
                 problems[key] = problem
         return mat_index[key]
@@ -394,7 +416,7 @@ def export_scene(context, selected_only=False):
     geometry = Geometry(np.concatenate(verts), np.concatenate(faces), np.concatenate(fobj),
                         np.concatenate(fmat), np.concatenate(floops), tuple(names))
     materials = Materials(tuple(r[0] for r in mat_rows), np.array([r[1] for r in mat_rows]),
-                          np.array([r[2] for r in mat_rows]))
+                          np.array([r[2] for r in mat_rows]), np.array([r[3] for r in mat_rows]))
     lights = Lights.concat(light_recs)
     return Export(Scene(geometry, materials, lights, tuple(warnings)), targets, refs)
 
@@ -505,15 +527,22 @@ def write_refined_copies(export, result, attribute_name, context):
             ids = np.arange(a, b) + (E0 if result.face_side[f] else 0)
             elems.append(ids)
         elems = np.concatenate(elems)
-        ev = h.element_vertices[elems]
-        nv = h.element_nverts[elems]
-        used, inverse = np.unique(ev, return_inverse=True)
-        inverse = inverse.reshape(ev.shape)
-        positions = h.receiver_position[used]
-        loop_total = nv.astype(np.int64)
+        # Boundary loops with T-vertices (conforming: no cracks where elements of different
+        # levels meet); side-1 elements use the side-1 twins of the same receivers.
+        side0 = elems % E0
+        loop_recv, loop_total = h.element_outline(side0)
+        flip = np.repeat(elems >= E0, loop_total)
+        R0 = h.n_receivers // 2
+        loop_recv = np.where(flip, loop_recv + R0, loop_recv)
         loop_start = np.concatenate([[0], np.cumsum(loop_total)[:-1]])
-        corner_mask = np.arange(4)[None, :] < nv[:, None]
-        loop_vertex = inverse[corner_mask]
+        if flip.any():  # back side: reverse each loop so the copy faces the shown side
+            order = np.arange(len(loop_recv))
+            for e in np.flatnonzero(elems >= E0):
+                a, b = loop_start[e], loop_start[e] + loop_total[e]
+                order[a + 1:b] = order[a + 1:b][::-1]
+            loop_recv = loop_recv[order]
+        used, loop_vertex = np.unique(loop_recv, return_inverse=True)
+        positions = h.receiver_position[used]
         mesh = bpy.data.meshes.new(f"{name}_radiosity")
         mesh.vertices.add(len(positions))
         mesh.vertices.foreach_set("co", positions.ravel())
@@ -537,7 +566,7 @@ def write_refined_copies(export, result, attribute_name, context):
         mesh.validate(verbose=False)
         rgba = np.zeros((len(loop_vertex), 4), np.float32)
         rgba[:, 3] = 1
-        rgba[:, :3] = result.solution.receiver_radiance[ev[corner_mask]]
+        rgba[:, :3] = result.solution.receiver_radiance[loop_recv]
         attr = mesh.color_attributes.new(attribute_name, "FLOAT_COLOR", "CORNER")
         attr.data.foreach_set("color", rgba.ravel())
         mesh.color_attributes.active_color = attr

@@ -46,6 +46,77 @@ def room(size=(2.0, 2.0, 1.5), resolution=6, rho=0.6, window=None, names=None):
     return objects
 
 
+def subdivided_triangle(a, b, c, n):
+    """Triangle (a, b, c) cut into n² triangles of the same winding → (vertices, faces)."""
+    a, b, c = (np.asarray(p, np.float64) for p in (a, b, c))
+    ij = [(i, j) for j in range(n + 1) for i in range(n + 1 - j)]
+    index = {p: k for k, p in enumerate(ij)}
+    verts = np.array([a + (i / n) * (b - a) + (j / n) * (c - a) for i, j in ij])
+    faces = []
+    for j in range(n):
+        for i in range(n - j):
+            faces.append((index[i, j], index[i + 1, j], index[i, j + 1]))
+            if i + j < n - 1:
+                faces.append((index[i + 1, j], index[i + 1, j + 1], index[i, j + 1]))
+    return verts, np.array(faces)
+
+
+def pyramid(name, base, apex, material, n=6):
+    """A hollow pyramid without a bottom: 4 triangular sides, normals outward, as one object.
+
+    base : (x0, y0, x1, y1) of its square base at z = 0; apex : (3,). Each side is its own
+    n² triangles (not welded to its neighbours, so shading stays flat).
+    """
+    x0, y0, x1, y1 = base
+    ring = [(x0, y0, 0.0), (x1, y0, 0.0), (x1, y1, 0.0), (x0, y1, 0.0)]
+    verts, faces, off = [], [], 0
+    for k in range(4):   # counter-clockwise seen from above: (edge, apex) winds outward
+        v, f = subdivided_triangle(ring[k], ring[(k + 1) % 4], apex, n)
+        verts.append(v)
+        faces.append(f + off)
+        off += len(v)
+    return mesh_object(name, np.concatenate(verts), np.concatenate(faces), material)
+
+
+def open_cylinder(name, center, radius, z0, z1, material, segments=20, rings=4):
+    """A tube without caps around the vertical axis through ``center`` (x, y), normals outward."""
+    theta = 2 * math.pi * np.arange(segments) / segments
+    z = np.linspace(z0, z1, rings + 1)
+    verts = np.array([(center[0] + radius * math.cos(t), center[1] + radius * math.sin(t), h)
+                      for h in z for t in theta])
+    k, r = np.meshgrid(np.arange(segments), np.arange(rings))
+    k, r = k.ravel(), r.ravel()
+    k1 = (k + 1) % segments
+    # (around, up) winds outward: tangent × z = radial direction.
+    faces = np.stack([r * segments + k, r * segments + k1, (r + 1) * segments + k1,
+                      (r + 1) * segments + k], axis=1)
+    return mesh_object(name, verts, faces, material)
+
+
+def translucent_material(name, reflectance, transmittance, fac=0.5):
+    """Mix Shader of Diffuse BSDF (``reflectance``) and Translucent BSDF (``transmittance``).
+
+    The way a lampshade is usually built: ρ = (1 − fac)·reflectance, τ = fac·transmittance.
+    """
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:  # Blender 4.2
+        mat.use_nodes = True
+    tree = mat.node_tree
+    tree.nodes.clear()
+    out = tree.nodes.new("ShaderNodeOutputMaterial")
+    diffuse = tree.nodes.new("ShaderNodeBsdfDiffuse")
+    diffuse.inputs["Color"].default_value = (*reflectance, 1.0)
+    translucent = tree.nodes.new("ShaderNodeBsdfTranslucent")
+    translucent.inputs["Color"].default_value = (*transmittance, 1.0)
+    mix = tree.nodes.new("ShaderNodeMixShader")
+    mix.inputs["Fac"].default_value = fac
+    tree.links.new(diffuse.outputs["BSDF"], mix.inputs[1])
+    tree.links.new(translucent.outputs["BSDF"], mix.inputs[2])
+    tree.links.new(mix.outputs["Shader"], out.inputs["Surface"])
+    mat.diffuse_color = (*reflectance, 1.0)
+    return mat
+
+
 def add_light(kind, location, rotation=(0.0, 0.0, 0.0), **props):
     data = bpy.data.lights.new(kind.title(), kind)
     for k, v in props.items():

@@ -1,11 +1,13 @@
 """The engine without Blender: furnace, energy, invariants, validation messages."""
+import dataclasses
+
 import numpy as np
 import pytest
 
 from radiosity_baker.core import BakeSettings, bake_scene
 from radiosity_baker.core import demo_scenes as ds
 from radiosity_baker.core.errors import InvalidGeometryError, InvalidSettingsError, NoLightError
-from radiosity_baker.core.scene import Geometry, Scene
+from radiosity_baker.core.scene import Geometry, Materials, Scene, validate
 
 
 def furnace(rho, le=1.0, resolution=3):
@@ -89,3 +91,35 @@ def test_progress_and_cancel_callables():
     assert seen and all(0.0 <= f <= 1.0 for f in seen) and seen[-1] > 0.9
     with pytest.raises(BakeCancelled):
         bake_scene(furnace(0.5), should_cancel=lambda: True)
+
+
+@pytest.mark.parametrize("rho, tau, why", [
+    ((0.5, 0.6, 0.5), (0.2, 0.4, 0.2), "reflectance \\+ transmittance ≥ 1"),
+    ((0.5, 0.5, 0.5), (0.2, -0.1, 0.2), "negative")])
+def test_scattering_materials_out_of_range_are_refused_by_name(rho, tau, why):
+    # Halved and made positive, the colours are valid; as given, one band is out of range.
+    scene = _one_quad_scene([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)])
+    ok = Materials(("Shade",), np.array([rho]) * 0.5, scene.materials.emission, np.abs([tau]) * 0.5)
+    validate(dataclasses.replace(scene, materials=ok))
+    bad = Materials(("Shade",), np.array([rho]), scene.materials.emission, np.array([tau]))
+    with pytest.raises(InvalidGeometryError, match=f"'Shade'.*{why}"):
+        validate(dataclasses.replace(scene, materials=bad))
+
+
+@pytest.mark.parametrize("method,rtol", [("HYBRID", 5e-3), ("MONTE_CARLO", 5e-3), ("HEMICUBE", 0.25)])
+def test_furnace_with_every_form_factor_method(method, rtol):
+    # White furnace (reference-data.md) with each method inside the solver, strict invariants on
+    # (unshot power never rises, no shot lands more than it sent): Le/(1−ρ) = 5 at ρ = 0.8.
+    # Hybrid and Monte Carlo (ray casting from each receiver: its row sums to 1 in a closed box)
+    # hold every corner within 0.5 %. The hemicube conserves the power (its delta form factors
+    # sum to 1) but one hemicube per patch misjudges receivers next to the patch — the box's
+    # corners come out up to 21 % low at resolution 32 (measured), its known near-field failing.
+    result = bake_scene(furnace(0.8), BakeSettings(strict=True, form_factor_method=method,
+                                                   hemicube_resolution=32))
+    corners = result.corner_radiance[result.scene.geometry.faces >= 0]
+    assert np.allclose(corners, 5.0, rtol=rtol), (corners.min(), corners.max())
+    h = result.hierarchy
+    E0 = h.n_elements // 2
+    element = result.solution.receiver_radiance[h.element_vertices[:E0]].mean(axis=1)
+    mean = (h.element_area[:E0, None] * element).sum(0) / h.element_area[:E0].sum()
+    assert np.allclose(mean, 5.0, rtol=0.01 if method == "HEMICUBE" else 1e-3)
