@@ -34,6 +34,10 @@ class BakeReport:
     #: Names of the Blender objects written (filled in by the Blender side).
     objects: Tuple[str, ...] = ()
     escaped_fraction: float = 0.0
+    #: Shadow rays the solve did not cast because the pair was known unoccluded.
+    rays_skipped: int = 0
+    #: Side-0 elements per quadtree level.
+    element_levels: Tuple[int, ...] = ()
 
     def as_dict(self) -> dict:
         """Plain data (for JSON, the UI and scripts)."""
@@ -42,7 +46,8 @@ class BakeReport:
                 "shots": self.shots, "rays": self.rays, "rays_per_second": self.rays_per_second,
                 "unshot_fraction": self.unshot_fraction, "escaped_fraction": self.escaped_fraction,
                 "element_size": self.element_size, "patch_size": self.patch_size,
-                "warnings": list(self.warnings), "objects": list(self.objects)}
+                "warnings": list(self.warnings), "objects": list(self.objects),
+                "rays_skipped": self.rays_skipped, "element_levels": list(self.element_levels)}
 
     @property
     def total_seconds(self) -> float:
@@ -311,7 +316,8 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
                      receivers=h.n_receivers, shots=sol.shots, rays=rays,
                      unshot_fraction=sol.unshot_fraction, element_size=element_size,
                      patch_size=patch_size, warnings=tuple(warnings),
-                     escaped_fraction=sol.escaped_fraction)
+                     escaped_fraction=sol.escaped_fraction, rays_skipped=sol.rays_skipped,
+                     element_levels=tuple(int(x) for x in np.bincount(h.leaves.level.astype(np.int64))))
     log.info("bake: %s", rep.summary())
     report(1.0, "done")
     return BakeResult(scene, h, sol, corner, side, rep)

@@ -64,6 +64,58 @@ def _map_param(parent, is_quad, local, shared=False):
     return np.where(mask, quad, tri)
 
 
+def clear_plane_pairs(grid, diagonal, max_planes=64, max_work=2e8):
+    """Which pairs of face planes have nothing between them (Baum et al. 1989: no visibility rays
+    where a pair is known unoccluded — the walls of an empty convex room).
+
+    Faces are grouped by their (unoriented) plane. Planes ``a`` and ``b`` are clear when no face on
+    another plane reaches into the bounding box of the faces on ``a`` and ``b`` (shrunk by a hair,
+    so the walls that merely bound it do not count): any segment between them lies in their
+    convex hull, inside that box. Conservative; only the ``max_planes`` largest planes are
+    considered.
+
+    Returns
+    -------
+    face_plane : (F,) int64 — plane of each face (−1: not considered)
+    clear : (n, n) bool or None (None: nothing considered)
+    """
+    c = grid.corners
+    n = grid.normal
+    F = len(c)
+    if F == 0:
+        return np.zeros(0, np.int64), None
+    big = n[np.arange(F), np.argmax(np.abs(n), axis=1)]
+    sign = np.where(big < 0, -1.0, 1.0)
+    nn = n * sign[:, None]
+    d = np.einsum("ij,ij->i", nn, c[:, 0])
+    key = np.concatenate([np.round(nn * 1e6), np.round(d / (diagonal * 1e-6))[:, None]], axis=1)
+    _, plane = np.unique(key, axis=0, return_inverse=True)
+    plane = plane.ravel()
+    n_planes = plane.max() + 1
+    lo, hi = c.min(axis=1), c.max(axis=1)
+    area = np.bincount(plane, np.linalg.norm(np.cross(c[:, 2] - c[:, 0], c[:, 1] - c[:, 0]), axis=1),
+                       minlength=n_planes)
+    keep = np.argsort(-area)[:max_planes]
+    m = len(keep)
+    if m * m * F > max_work:
+        return np.full(F, -1), None
+    remap = np.full(n_planes, -1)
+    remap[keep] = np.arange(m)
+    fp = remap[plane]
+    plo = np.stack([lo[plane == k].min(axis=0) for k in keep])
+    phi = np.stack([hi[plane == k].max(axis=0) for k in keep])
+    eps = 1e-6 * diagonal
+    clear = np.zeros((m, m), bool)
+    for a in range(m):
+        blo = np.minimum(plo[a], plo) + eps                 # (m, 3) boxes of pairs (a, b)
+        bhi = np.maximum(phi[a], phi) - eps
+        inside = ((lo[None] < bhi[:, None]) & (hi[None] > blo[:, None])).all(axis=2)   # (m, F)
+        other = (plane[None, :] != keep[a]) & (plane[None, :] != keep[:, None])
+        clear[a] = ~(inside & other).any(axis=1)
+    np.fill_diagonal(clear, False)   # faces on one plane never see each other anyway
+    return np.where(fp >= 0, fp, -1), clear
+
+
 #: A leaf's four children in its own parameter space (quads: 2×2 cells; triangles: 4 triangles).
 _CHILD_TEMPLATES = sub_templates(2)
 
@@ -84,6 +136,7 @@ class Solution:
     rows_computed : int — form-factor rows computed (the rest came from the cache)
     seconds_form_factors : float — time spent computing rows (rays included)
     gathered : (R,) bool — receivers that light reached
+    rays_skipped : int — shadow rays not cast because the pair was known unoccluded
     """
 
     receiver_radiance: np.ndarray
@@ -95,6 +148,7 @@ class Solution:
     rows_computed: int
     seconds_form_factors: float
     gathered: np.ndarray = None
+    rays_skipped: int = 0
 
 
 class _Rows:
@@ -126,6 +180,11 @@ class _Rows:
                                            np.arange(h.n_patches + 1))
         self.method = settings.form_factor_method
         self._mc = {}
+        self.rays_skipped = 0
+        W = h.grid.width
+        rf = h.receiver_key // (W * W)
+        self.r_face = np.concatenate([rf, rf])
+        self.face_plane, self.clear = clear_plane_pairs(h.grid, h.diagonal)
         self.w = _corner_weights(h)
         self.receiver_weight = np.bincount(h.element_vertices.ravel(),
                                            (h.element_area[:, None] * self.w).ravel(),
@@ -183,6 +242,23 @@ class _Rows:
         elem = self.patch_order[np.repeat(self.patch_start[patches], counts) + offs]
         return pair, elem, counts
 
+    def _pair_clear(self, receivers, elements):
+        """(k,) bool: receiver and shooter element lie on planes between which nothing stands."""
+        if self.clear is None:
+            return np.zeros(len(receivers), bool)
+        a = self.face_plane[self.r_face[receivers]]
+        b = self.face_plane[self.h.element_face[elements]]
+        return (a >= 0) & (b >= 0) & self.clear[np.maximum(a, 0), np.maximum(b, 0)]
+
+    def _visible(self, origins, targets, clear):
+        """Segment visibility, casting rays only where the pair is not known to be clear."""
+        seen = np.ones(len(origins), bool)
+        todo = np.flatnonzero(~clear)
+        if len(todo):
+            seen[todo] = self.caster.visible(origins[todo], targets[todo])
+        self.rays_skipped += len(origins) - len(todo)
+        return seen
+
     def _trace_elements(self, n_s, r_idx, s_loc, pair, elem, per_elem, rng):
         """Cast ``per_elem`` stratified rays from each pair's receiver into each element entry.
 
@@ -199,7 +275,7 @@ class _Rows:
         ns = n_s[s_loc[pair]]
         tgt = (pts + ns[:, None, :] * self.offset).reshape(-1, 3)
         org = np.repeat(self.r_origin[rr], k, axis=0)
-        seen = self.caster.visible(org, tgt)
+        seen = self._visible(org, tgt, np.repeat(self._pair_clear(rr, elem), k))
         d = tgt - org
         nr = np.repeat(self.r_normal[rr], k, axis=0)
         w = (np.maximum(np.einsum("ij,ij->i", d, nr), 0.0)
@@ -317,7 +393,8 @@ class _Rows:
                     hc = np.einsum("nkj,nj->nk", corners - pr[none][:, None], nr[none])
                     tgt[none] = corners[np.arange(none.sum()), np.argmax(hc, axis=1)]
                 tgt = tgt + n_s[s_loc[pair[entry[leaf]]]] * self.offset
-                seen = self.caster.visible(self.r_origin[rr[leaf]], tgt)
+                seen = self._visible(self.r_origin[rr[leaf]], tgt,
+                                     self._pair_clear(rr[leaf], elem[entry[leaf]]))
                 centre = np.where(is_q[leaf, None], param[leaf].mean(axis=1), param[leaf, :3].mean(axis=1))
                 u, v = centre[:, 0], centre[:, 1]
                 wq = np.stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v], axis=1)
@@ -344,7 +421,8 @@ class _Rows:
             pts = poly + 0.01 * (centre[:, None] - poly)
             pts = pts + n_s[s_loc[pair]][:, None, :] * self.offset
             org = np.repeat(self.r_origin[r_idx[pair]], 4, axis=0)
-            seen = self.caster.visible(org, pts.reshape(-1, 3)).reshape(-1, 4)
+            seen = self._visible(org, pts.reshape(-1, 3),
+                                 np.repeat(self._pair_clear(r_idx[pair], elem), 4)).reshape(-1, 4)
             seen[nv == 3, 3] = False
             total = coeff.sum(axis=1)
             masked = coeff * seen
@@ -651,7 +729,8 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
     return Solution(receiver_radiance=L, unshot_fraction=remaining / kept if kept > 0 else 0.0,
                     escaped_fraction=escaped / total0 if total0 > 0 else 0.0, ambient=ambient,
                     shots=shots, steps=steps, rows_computed=rows.computed,
-                    seconds_form_factors=rows.seconds, gathered=gathered)
+                    seconds_form_factors=rows.seconds, gathered=gathered,
+                    rays_skipped=rows.rays_skipped)
 
 
 def gather(h, radiance, receivers, direct_irradiance, caster, settings, ambient=None,

@@ -123,3 +123,15 @@ def test_furnace_with_every_form_factor_method(method, rtol):
     element = result.solution.receiver_radiance[h.element_vertices[:E0]].mean(axis=1)
     mean = (h.element_area[:E0, None] * element).sum(0) / h.element_area[:E0].sum()
     assert np.allclose(mean, 5.0, rtol=0.01 if method == "HEMICUBE" else 1e-3)
+
+
+def test_pairs_known_unoccluded_cast_no_rays():
+    # Baum et al. 1989: no visibility samples where a pair is known unoccluded. In an empty
+    # convex room nothing stands between any two walls, so the solve casts no shadow ray at all;
+    # a block inside brings the rays back for the pairs it may stand between.
+    empty = bake_scene(furnace(0.5), BakeSettings(strict=True))
+    assert empty.report.rays == 0 and empty.report.rays_skipped > 0
+    specs = ds.closed_box(resolution=3) + [ds._box_on_floor("Block", -0.2, -0.2, 0.2, 0.2, 0.3)]
+    specs[-1] = ds.MeshSpec("Block", specs[-1].vertices - [0, 0, 0.5], specs[-1].faces, "Box")
+    blocked = bake_scene(ds.to_scene(specs, {"Box": ((0.5,) * 3, (1.0,) * 3)}))
+    assert blocked.report.rays > 0
