@@ -18,7 +18,7 @@ from radiosity_baker.core.pipeline import bake_scene
 from radiosity_baker.core.settings import BakeSettings
 
 PATCH = 0.8
-UNIFORM = [0.4, 0.2, 0.1]
+UNIFORM = [0.4, 0.2, 0.1, 0.05]
 ADAPTIVE = [(0.4, 1), (0.4, 2), (0.4, 3), (0.4, 4), (0.2, 2), (0.2, 3)]
 
 
@@ -74,7 +74,7 @@ def main(argv=None):
             n, best = min(better, key=lambda t: t[0])
             lines.append(f"- Uniform {e} m ({r['elements']} elements, {r['error']:.2%}): adaptive "
                          f"{best[1]} m depth {best[2]} reaches {best[3]['error']:.2%} with {n} elements "
-                         f"— {r['elements'] / n:.1f}× fewer.")
+                         f"(uniform / adaptive elements: {r['elements'] / n:.2f}).")
         else:
             lines.append(f"- Uniform {e} m ({r['elements']} elements, {r['error']:.2%}): no adaptive "
                          "setting here reaches its error.")

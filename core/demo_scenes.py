@@ -140,7 +140,7 @@ def to_scene(specs: List[MeshSpec], materials: Dict[str, Tuple[tuple, tuple]],
     for k, s in enumerate(specs):
         f = np.asarray(s.faces, np.int64)
         verts.append(np.asarray(s.vertices, np.float64))
-        faces.append(f + off)
+        faces.append(np.where(f >= 0, f + off, -1))   # keep triangles' −1 pads
         fobj.append(np.full(len(f), k, np.int32))
         fmat.append(np.full(len(f), names.index(s.material), np.int32))
         floops.append(np.arange(4 * len(f)).reshape(-1, 4))

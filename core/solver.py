@@ -180,6 +180,8 @@ class _Rows:
                                            np.arange(h.n_patches + 1))
         self.method = settings.form_factor_method
         self._mc = {}
+        self.counted = set()
+        self.f_sum = np.zeros(h.n_receivers)
         self.rays_skipped = 0
         W = h.grid.width
         rf = h.receiver_key // (W * W)
@@ -221,6 +223,11 @@ class _Rows:
             else:
                 fresh = self._compute(missing, self.rng)
             for p, row in fresh.items():
+                if p not in self.counted:   # Σ_p F_r→p so far, for the strict invariant
+                    self.counted.add(p)
+                    self.f_sum += np.bincount(row[0], row[2], minlength=self.h.n_receivers)
+                    self.f_sum += np.bincount(row[3], row[5].reshape(-1, 4).sum(axis=1),
+                                              minlength=self.h.n_receivers)
                 size = sum(x.nbytes for x in row)
                 if self.bytes + size <= self.budget:
                     self.cache[p] = row
@@ -250,6 +257,15 @@ class _Rows:
         b = self.face_plane[self.h.element_face[elements]]
         return (a >= 0) & (b >= 0) & self.clear[np.maximum(a, 0), np.maximum(b, 0)]
 
+    def _pull_back(self, origins, points):
+        """Shadow-ray targets: ``points`` on a shooter moved back towards the ray's origin by the
+        ray offset. Moving along the segment (not the shooter's normal) keeps the end in front of
+        the shooter at any angle and never pushes it through a neighbouring face — a point on a
+        shared edge pushed along its normal would leave a sharp wedge through the other face."""
+        d = origins - points
+        n = np.linalg.norm(d, axis=-1, keepdims=True)
+        return points + d * np.minimum(self.offset / np.maximum(n, 1e-300), 0.5)
+
     def _visible(self, origins, targets, clear):
         """Segment visibility, casting rays only where the pair is not known to be clear."""
         seen = np.ones(len(origins), bool)
@@ -273,8 +289,8 @@ class _Rows:
         uv = (base[None] + rng.random((n, 1, 2))) % 1.0
         pts = sample_polygons(self.element_polygon[elem], h.element_nverts[elem] == 4, uv)
         ns = n_s[s_loc[pair]]
-        tgt = (pts + ns[:, None, :] * self.offset).reshape(-1, 3)
         org = np.repeat(self.r_origin[rr], k, axis=0)
+        tgt = self._pull_back(org, pts.reshape(-1, 3))
         seen = self._visible(org, tgt, np.repeat(self._pair_clear(rr, elem), k))
         d = tgt - org
         nr = np.repeat(self.r_normal[rr], k, axis=0)
@@ -392,9 +408,19 @@ class _Rows:
                     corners = world[leaf][none]
                     hc = np.einsum("nkj,nj->nk", corners - pr[none][:, None], nr[none])
                     tgt[none] = corners[np.arange(none.sum()), np.argmax(hc, axis=1)]
-                tgt = tgt + n_s[s_loc[pair[entry[leaf]]]] * self.offset
-                seen = self._visible(self.r_origin[rr[leaf]], tgt,
-                                     self._pair_clear(rr[leaf], elem[entry[leaf]]))
+                tgt = self._pull_back(self.r_origin[rr[leaf]], tgt)
+                clear = self._pair_clear(rr[leaf], elem[entry[leaf]])
+                seen = self._visible(self.r_origin[rr[leaf]], tgt, clear).astype(np.float64)
+                # A leaf that still holds a large form factor (next to a shared edge at a sharp
+                # angle, where the depth limit stops the split) must not hang on one ray: all its
+                # candidates in front get one, and the leaf takes their visible fraction.
+                big = np.flatnonzero((fk[leaf] > 4 * _NEAR_SPLIT_F) & (front.sum(axis=1) > 1))
+                if len(big):
+                    fr = front[big]
+                    org = np.repeat(self.r_origin[rr[leaf[big]]], 4, axis=0)
+                    t4 = self._pull_back(org, cand[big].reshape(-1, 3))
+                    vis = self._visible(org, t4, np.repeat(clear[big], 4) | ~fr.ravel()).reshape(-1, 4)
+                    seen[big] = (vis & fr).sum(axis=1) / fr.sum(axis=1)
                 centre = np.where(is_q[leaf, None], param[leaf].mean(axis=1), param[leaf, :3].mean(axis=1))
                 u, v = centre[:, 0], centre[:, 1]
                 wq = np.stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v], axis=1)
@@ -419,9 +445,8 @@ class _Rows:
             nv = h.element_nverts[elem]
             centre = np.where((nv == 4)[:, None], poly.mean(axis=1), poly[:, :3].mean(axis=1))
             pts = poly + 0.01 * (centre[:, None] - poly)
-            pts = pts + n_s[s_loc[pair]][:, None, :] * self.offset
             org = np.repeat(self.r_origin[r_idx[pair]], 4, axis=0)
-            seen = self._visible(org, pts.reshape(-1, 3),
+            seen = self._visible(org, self._pull_back(org, pts.reshape(-1, 3)),
                                  np.repeat(self._pair_clear(r_idx[pair], elem), 4)).reshape(-1, 4)
             seen[nv == 3, 3] = False
             total = coeff.sum(axis=1)
@@ -685,12 +710,13 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
         shot = float((h.patch_area[chosen, None] * dL @ LUMINANCE).sum())
         landed = float((receiver_weight @ incident) @ LUMINANCE)
         escaped += max(0.0, shot - landed)
-        if settings.strict:
-            # Reciprocity: Σ_r A_r F_r→p / A_p is the part of p's hemisphere that lands on
-            # surfaces, so a shot can never land more power than it sent (3 % slack: the sum is
-            # a quadrature over receivers, about 1 % high in a closed box's corners).
-            assert landed <= shot * (1 + 0.03) + 1e-300, (
-                f"form factors of a shot sum to {landed / max(shot, 1e-300):.4f} > 1")
+        if settings.strict and settings.form_factor_method != "HEMICUBE":
+            # A point's form factors to everything it sees sum to at most its hemisphere (1).
+            # (The hemicube's receiver values come from reciprocity with the shooter's hemicube,
+            # which only bounds the shooter's row: its delta form factors sum to 1.)
+            worst = int(np.argmax(rows.f_sum))
+            assert rows.f_sum[worst] <= 1 + 1e-4, (
+                f"form factors of receiver {worst} sum to {rows.f_sum[worst]:.6f} > 1")
         inc = _scatter(h, incident, twin)
         L += inc
         gathered |= inc.max(axis=1) > 0

@@ -135,3 +135,31 @@ def test_pairs_known_unoccluded_cast_no_rays():
     specs[-1] = ds.MeshSpec("Block", specs[-1].vertices - [0, 0, 0.5], specs[-1].faces, "Box")
     blocked = bake_scene(ds.to_scene(specs, {"Box": ((0.5,) * 3, (1.0,) * 3)}))
     assert blocked.report.rays > 0
+
+
+@pytest.mark.parametrize("apex_deg,rtol", [(10.0, 0.02), (30.0, 0.005)])
+def test_furnace_in_a_sharp_wedge(apex_deg, rtol):
+    # Near-field exactness: faces that share an edge at a grazing angle must neither blow up nor
+    # leak. A closed prism whose cross-section has a sharp apex, uniform Le and ρ: the white
+    # furnace (reference-data.md) gives Le/(1−ρ) at every corner, the apex edge included (the
+    # 10° apex corner comes out 1.5 % low: measured, the bound says so).
+    a = np.radians(apex_deg)
+    L, W = 1.0, 0.6
+    apex = np.array([0.0, 0.0])
+    p1 = np.array([W * np.cos(a / 2), -W * np.sin(a / 2)])
+    p2 = np.array([W * np.cos(a / 2), W * np.sin(a / 2)])
+    def quad(q0, q1):   # a side from profile edge q0→q1, extruded along z, facing inward
+        return [(*q0, 0.0), (*q1, 0.0), (*q1, L), (*q0, L)]
+    sides = [quad(p1, apex), quad(apex, p2), quad(p2, p1)]
+    specs = [ds.MeshSpec(f"S{k}", *ds.grid_quad(c, 4, 4), "M") for k, c in enumerate(sides)]
+    tri = lambda z, order: np.array([(*apex, z), (*p1, z), (*p2, z)])[order]
+    for k, (z, order) in enumerate(((0.0, [0, 1, 2]), (L, [0, 2, 1]))):
+        specs.append(ds.MeshSpec(f"Cap{k}", tri(z, order), np.array([[0, 1, 2, -1]]), "M"))
+    scene = ds.to_scene(specs, {"M": ((0.5,) * 3, (1.0,) * 3)})
+    # Inward normals: the prism's centroid is in front of every face.
+    centre = scene.geometry.vertices.mean(axis=0)
+    n, _ = scene.geometry.face_normals_and_areas()
+    assert (np.einsum("ij,ij->i", centre - scene.geometry.corners()[:, 0], n) > 0).all()
+    result = bake_scene(scene, BakeSettings(strict=True, unshot_threshold=0.002))
+    corners = result.corner_radiance[result.scene.geometry.faces >= 0]
+    assert np.allclose(corners, 2.0, rtol=rtol), (corners.min(), corners.max())
