@@ -37,6 +37,9 @@ def main(argv=None):
     ap.add_argument("--ref-spp", type=int, default=256)
     ap.add_argument("--ref-cache", help="reuse (or store) the reference in this .npz")
     ap.add_argument("--out", help="also write the table to this markdown file")
+    ap.add_argument("--plot", help="also write error vs elements as a PNG here")
+    ap.add_argument("--noise-cache", help="a second reference (seed 1) in this .npz, to print the "
+                    "reference's own noise (baked if missing)")
     args = ap.parse_args(argv)
 
     import radiosity_baker
@@ -47,6 +50,10 @@ def main(argv=None):
     t = time.perf_counter()
     ref = shadow_scene.reference(coarse, dense, args.ref_spp, args.ref_cache)
     ref_s = time.perf_counter() - t
+    noise = None
+    if args.noise_cache:
+        noise = shadow_scene.reference_noise(coarse, dense, args.ref_spp, args.ref_cache,
+                                             args.noise_cache)
     scene = shadow_scene.export()
     faces = shadow_scene.floor_faces_of(scene, points)
 
@@ -59,7 +66,9 @@ def main(argv=None):
         print(rows[-1], flush=True)
 
     lines = [f"Shadow scene, error vs Cycles {args.ref_spp} spp on a {shadow_scene.DENSE}² dense "
-             f"floor (reference bake {ref_s:.0f} s; 0 if cached), patch size {PATCH} m.", "",
+             f"floor (reference bake {ref_s:.0f} s; 0 if cached), patch size {PATCH} m."
+             + (f" The reference's own noise (two seeds): {noise:.2%}." if noise is not None else ""),
+             "",
              "| mesh | element size (m) | max depth | elements | elements per level | time (s) | error |",
              "|---|---|---|---|---|---|---|"]
     for kind, e, d, r in rows:
@@ -80,6 +89,13 @@ def main(argv=None):
                          "setting here reaches its error.")
     text = "\n".join(lines)
     print(text)
+    if args.plot:
+        from bench.plot import loglog_panels
+        series = {"UNIFORM": [(r["elements"], r["error"]) for k, e, d, r in rows if k == "uniform"]}
+        for base in sorted({e for k, e, d, r in rows if k == "adaptive"}, reverse=True):
+            series[f"ADAPTIVE FROM {base} M"] = [(r["elements"], r["error"]) for k, e, d, r in rows
+                                                 if k == "adaptive" and e == base]
+        loglog_panels(args.plot, [("SHADOW SCENE FLOOR VS CYCLES", series)], "ELEMENTS")
     if args.out:
         with open(args.out, "w") as fh:
             fh.write("# Adaptive subdivision vs uniform meshes\n\nMeasured by `bench/adaptive_vs_uniform.py`.\n\n"

@@ -22,7 +22,7 @@ SETTINGS = [
     ("HYBRID", dict(visibility_samples=16)),
     ("HEMICUBE", dict(hemicube_resolution=16)),
     ("HEMICUBE", dict(hemicube_resolution=64)),
-    ("HEMICUBE", dict(hemicube_resolution=256)),
+    ("HEMICUBE", dict(hemicube_resolution=128)),
     ("MONTE_CARLO", dict(visibility_samples=4)),
     ("MONTE_CARLO", dict(visibility_samples=16)),
     ("MONTE_CARLO", dict(visibility_samples=64)),
@@ -33,7 +33,8 @@ def cornell(ref_spp, cache):
     import bpy  # noqa: F401
     import cycles_oracle
     from conftest import corner_radiance, relative_rmse
-    from radiosity_baker.operators import adapter, demo
+    import radiosity_baker
+    from radiosity_baker.operators import demo
     objects = demo.cornell_scene(resolution=8)
     names = [o.name for o in objects if o.name != "Light"]
     if cache and os.path.exists(cache):
@@ -43,26 +44,14 @@ def cornell(ref_spp, cache):
         ref = cycles_oracle.bake_corner_radiance(objects, samples=ref_spp)
         if cache:
             np.savez(cache, **{n: ref[n] for n in names})
-    export = adapter.export_scene(bpy.context, False)
-    scene = export.scene
-    geo = scene.geometry
     rows = []
     for method, kw in SETTINGS:
         t = time.perf_counter()
-        r = bake_scene(scene, BakeSettings(form_factor_method=method, **kw))
+        radiosity_baker.bake(form_factor_method=method, **kw)
         dt = time.perf_counter() - t
-        ours, theirs = [], []
-        for n in names:
-            k = geo.object_names.index(n)
-            faces = np.flatnonzero(geo.face_object == k)
-            # Corners in the loop order of the object (face_loops maps them).
-            loops = geo.face_loops[faces]
-            vals = r.corner_radiance[faces]
-            ok = loops >= 0
-            order = np.argsort(loops[ok])
-            ours.append(vals[ok][order])
-            theirs.append(ref[n])
-        rows.append((method, kw, dt, relative_rmse(np.concatenate(ours), np.concatenate(theirs))))
+        ours = np.concatenate([corner_radiance(o) for o in objects if o.name != "Light"])
+        theirs = np.concatenate([ref[n] for n in names])
+        rows.append((method, kw, dt, relative_rmse(ours, theirs)))
         print("cornell", rows[-1], flush=True)
     return rows
 
@@ -91,6 +80,7 @@ def main(argv=None):
     ap.add_argument("--cornell-cache")
     ap.add_argument("--shadow-cache")
     ap.add_argument("--out")
+    ap.add_argument("--plot", help="also write error vs time per method as a PNG here")
     args = ap.parse_args(argv)
     import radiosity_baker
     radiosity_baker.register()
@@ -106,6 +96,15 @@ def main(argv=None):
         lines.append(f"| {m} | {setting} | {ct:.1f} | {ce:.2%} | {st:.1f} | {se:.2%} |")
     text = "\n".join(lines)
     print(text)
+    if args.plot:
+        from bench.plot import loglog_panels
+        panels = []
+        for title, rows in (("CORNELL BOX", c), ("SHADOW SCENE", s)):
+            series = {}
+            for m, kw, t, e in rows:
+                series.setdefault(m.replace("_", " "), []).append((t, e))
+            panels.append((title, {k: sorted(v) for k, v in series.items()}))
+        loglog_panels(args.plot, panels, "TIME (S)")
     if args.out:
         with open(args.out, "w") as fh:
             fh.write("# Form-factor methods in the solver\n\nMeasured by `bench/form_factor_methods.py`.\n\n"

@@ -88,6 +88,14 @@ def floor_faces_of(scene, points):
     return faces[np.argmax(inside, axis=1)]
 
 
+def reference_noise(coarse, dense, spp, cache_a, cache_b):
+    """Relative RMSE between two reference bakes of different seeds, / √2: one bake's noise."""
+    a = reference(coarse, dense, spp, cache_a, seed=0)
+    b = reference(coarse, dense, spp, cache_b, seed=1)
+    keep = outside_boxes(dense_points(dense))
+    return luminance_error(a, b, keep) / np.sqrt(2.0)
+
+
 def luminance_error(ours, ref, keep):
     lum = np.array([0.2126, 0.7152, 0.0722])
     a, b = ours[keep] @ lum, ref[keep] @ lum

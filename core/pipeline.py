@@ -123,12 +123,13 @@ def _choose_sides(h, radiance, mode):
     return corner, side
 
 
-def _direct(scene, h, caster, settings, tol):
-    """(R, 3) irradiance from Blender lights at every receiver of ``h``."""
+def _direct(scene, h, caster, settings, tol, receivers=None, salt=1):
+    """(n, 3) irradiance from Blender lights at ``receivers`` of ``h`` (default: all)."""
+    idx = np.arange(h.n_receivers) if receivers is None else np.asarray(receivers, np.int64)
     if not len(scene.lights):
-        return np.zeros((h.n_receivers, 3))
-    rng = np.random.default_rng(settings.seed + 1)
-    return direct_irradiance(scene.lights, h.receiver_point, h.receiver_normal, caster,
+        return np.zeros((len(idx), 3))
+    rng = np.random.default_rng(settings.seed + salt)
+    return direct_irradiance(scene.lights, h.receiver_point[idx], h.receiver_normal[idx], caster,
                              tol.ray_offset * h.diagonal, settings.light_samples, rng,
                              far=10.0 * h.diagonal)
 
@@ -241,7 +242,8 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
         def first_bounce(hh, receivers, e_direct):
             if not emits:
                 return hh.receiver_emission[receivers] + _scatter_direct(hh, receivers, e_direct)
-            return gather(hh, hh.receiver_emission, receivers, e_direct, caster, settings, tol=tol)
+            return gather(hh, hh.receiver_emission, receivers, e_direct, caster, settings,
+                          should_cancel=should_cancel, tol=tol)
 
         if settings.max_depth and (len(scene.lights) or emits):
             lit = first_bounce(h, np.arange(h.n_receivers), E_direct)
@@ -254,11 +256,7 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
                 ref = refine(scene, h, split, tol)
                 h = ref.hierarchy
                 new = ref.new_receivers
-                e_new = (direct_irradiance(scene.lights, h.receiver_point[new], h.receiver_normal[new],
-                                           caster, tol.ray_offset * h.diagonal, settings.light_samples,
-                                           np.random.default_rng(settings.seed + 2 + len(new)),
-                                           far=10.0 * h.diagonal)
-                         if len(scene.lights) else np.zeros((len(new), 3)))
+                e_new = _direct(scene, h, caster, settings, tol, new, salt=2 + len(new))
                 E_direct = _carry(ref, E_direct, e_new)
                 lit = _carry(ref, lit, first_bounce(h, new, E_direct[new]))
         seconds["direct"] = time.perf_counter() - t
@@ -276,7 +274,6 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
         t = time.perf_counter()
         L = sol.receiver_radiance
         reached = sol.gathered
-        passes = 0
         for level in range(settings.max_depth if settings.element_output else 0):
             split = _split_mask(h, L, settings)
             if not split.any():
@@ -284,18 +281,13 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
             ref = refine(scene, h, split, tol)
             h = ref.hierarchy
             new = ref.new_receivers
-            E_direct = _carry(ref, E_direct, np.zeros((len(new), 3)) if len(scene.lights) == 0 else
-                              direct_irradiance(scene.lights, h.receiver_point[new],
-                                                h.receiver_normal[new], caster,
-                                                tol.ray_offset * h.diagonal, settings.light_samples,
-                                                np.random.default_rng(settings.seed + 3 + level),
-                                                far=10.0 * h.diagonal))
+            E_direct = _carry(ref, E_direct, _direct(scene, h, caster, settings, tol, new,
+                                                     salt=3 + level))
             L = _carry(ref, L, None)
             reached = _carry(ref, reached[:, None].astype(np.float64), None)[:, 0] > 0
             L[new] = gather(h, L, new, E_direct[new], caster, settings, ambient=sol.ambient,
                             reached=reached, should_cancel=should_cancel, tol=tol)
             reached[new] = L[new].max(axis=1) > 0
-            passes += 1
             report(0.9 + 0.1 * (level + 1) / settings.max_depth,
                    f"subdivided: {h.n_elements // 2} elements")
         seconds["subdivide"] = time.perf_counter() - t

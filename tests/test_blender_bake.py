@@ -269,3 +269,42 @@ def test_ngons_and_mirrored_objects(fresh_blend):
     radiosity_baker.bake()
     for obj in (octagon, mirrored):
         assert np.allclose(corner_radiance(obj), 0.5 * 2.0 / np.pi, rtol=1e-4), obj.name
+
+
+def test_refined_copy_is_adaptive_and_conforming(fresh_blend):
+    # The shadow scene (boxes under a small lamp) as a refined copy: elements are split where
+    # the light changes (several sizes in one mesh), and the copy is conforming — every edge
+    # inside a face's element mesh is shared by exactly two polygons, because coarse elements
+    # carry their finer neighbours' corners on their edges (no T-junction cracks).
+    import radiosity_baker
+    from radiosity_baker.core import demo_scenes
+    from radiosity_baker.operators import demo
+    demo.build_specs(*demo_scenes.shadow_room())
+    demo.black_world(bpy.context.scene)
+    report = radiosity_baker.bake(output="REFINED_COPY", element_size=0.4, patch_size=0.8,
+                                  max_depth=3, selected_only=False)
+    assert len(report.element_levels) == 4 and report.element_levels[3] > 0
+    floor = bpy.data.objects["Floor_radiosity"]
+    mesh = floor.data
+    n = len(mesh.polygons)
+    assert n > 4 * 16                                   # far finer than the 4 × 4 input floor
+    areas = np.array([p.area for p in mesh.polygons])
+    assert areas.max() / areas.min() > 16               # several element sizes in one mesh
+    # Edge use: boundary edges of the floor lie on its outline (x or y at 0 or 3); all others
+    # are shared by two polygons. Input faces are welded on the outline only at corners, so
+    # count per source face: an edge used once must lie on an input face's border.
+    uses = {}
+    for p in mesh.polygons:
+        for key in p.edge_keys:
+            uses[key] = uses.get(key, 0) + 1
+    co = np.array([v.co[:] for v in mesh.vertices])
+    single = [k for k, c in uses.items() if c == 1]
+    border = 0.75   # the input floor is a 4 × 4 grid of 0.75 m quads
+    on_grid = lambda x: abs(x / border - round(x / border)) < 1e-6
+    for a, b in single:
+        pa, pb = co[a], co[b]
+        assert (on_grid(pa[0]) and on_grid(pb[0]) and abs(pa[0] - pb[0]) < 1e-9) or \
+               (on_grid(pa[1]) and on_grid(pb[1]) and abs(pa[1] - pb[1]) < 1e-9), (pa, pb)
+    assert max(uses.values()) <= 2
+    values = corner_radiance(floor)
+    assert np.isfinite(values).all() and values.max() > 0

@@ -1,0 +1,65 @@
+"""Log-log scatter panels as PNG without matplotlib (reuses the raster primitives of
+``bench/form_factors.py``): for the benchmark pictures in docs/."""
+import numpy as np
+
+from bench.form_factors import _FONT, _line, _text, write_png
+
+# Letters the shared 3×5 font lacks.
+_FONT.update({"F": "111100110100100", "G": "111100101101111", "W": "101101101111101",
+              "J": "001001001101111", "Q": "111101101111001", "Z": "111001010100111"})
+
+PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+           (140, 86, 75)]
+
+
+def loglog_panels(path, panels, xlabel, ylabel="REL. ERROR"):
+    """panels: [(title, {series name: [(x, y), ...]})] → one PNG, panels side by side."""
+    names = []
+    for _, series in panels:
+        names += [n for n in series if n not in names]
+    colour = {n: PALETTE[k % len(PALETTE)] for k, n in enumerate(names)}
+    pw, ph, ml, mt, mb, mr = 420, 300, 70, 30, 44, 20
+    width = len(panels) * (pw + ml + mr)
+    per_row = max(1, width // 250)
+    legend_h = 30 + 16 * (-(-len(names) // per_row))
+    img = np.full((legend_h + ph + mt + mb, width, 3), 255, np.uint8)
+    for s, (title, series) in enumerate(panels):
+        xs = np.array([p[0] for pts in series.values() for p in pts], float)
+        ys = np.maximum(np.array([p[1] for pts in series.values() for p in pts], float), 1e-12)
+        tx = (np.floor(np.log10(xs.min())), np.ceil(np.log10(xs.max())))
+        ey = (np.floor(np.log10(ys.min())), np.ceil(np.log10(ys.max())))
+        if ey[1] - ey[0] < 1:
+            ey = (ey[0], ey[0] + 1)
+        if tx[1] - tx[0] < 1:
+            tx = (tx[0], tx[0] + 1)
+        ox, oy = s * (pw + ml + mr) + ml, legend_h + mt
+
+        def px(x, y):
+            u = (np.log10(x) - tx[0]) / (tx[1] - tx[0])
+            v = (np.log10(max(y, 1e-12)) - ey[0]) / (ey[1] - ey[0])
+            return ox + u * pw, oy + (1 - v) * ph
+        _text(img, ox, oy - 20, title)
+        for d in range(int(tx[0]), int(tx[1]) + 1):
+            x, _ = px(10.0 ** d, 1.0)
+            _line(img, x, oy, x, oy + ph, (225, 225, 225))
+            _text(img, int(x) - 12, oy + ph + 6, f"1E{d}")
+        for d in range(int(ey[0]), int(ey[1]) + 1):
+            _, y = px(1.0, 10.0 ** d)
+            _line(img, ox, y, ox + pw, y, (225, 225, 225))
+            _text(img, ox - 44 if d < 0 else ox - 36, int(y) - 5, f"1E{d}")
+        for a, b, c, d in ((0, 0, pw, 0), (0, ph, pw, ph), (0, 0, 0, ph), (pw, 0, pw, ph)):
+            _line(img, ox + a, oy + b, ox + c, oy + d, (0, 0, 0))
+        _text(img, ox + pw - 8 * len(xlabel), oy + ph + 24, xlabel)
+        for name, pts in series.items():
+            q = [px(x, y) for x, y in pts]
+            for (x0, y0), (x1, y1) in zip(q[:-1], q[1:]):
+                _line(img, x0, y0, x1, y1, colour[name])
+            for x, y in q:
+                xi, yi = int(round(x)), int(round(y))
+                img[max(yi - 3, 0):yi + 4, max(xi - 3, 0):xi + 4] = colour[name]
+    _text(img, 20, 10, ylabel + " VS " + xlabel + " - LOG SCALES")
+    for k, name in enumerate(names):
+        x, y = 20 + (k % per_row) * 250, 28 + 16 * (k // per_row)
+        img[y:y + 10, x:x + 10] = colour[name]
+        _text(img, x + 16, y, name)
+    write_png(path, img)
