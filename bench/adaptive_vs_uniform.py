@@ -38,8 +38,8 @@ def main(argv=None):
     ap.add_argument("--ref-cache", help="reuse (or store) the reference in this .npz")
     ap.add_argument("--out", help="also write the table to this markdown file")
     ap.add_argument("--plot", help="also write error vs elements as a PNG here")
-    ap.add_argument("--noise-cache", help="a second reference (seed 1) in this .npz, to print the "
-                    "reference's own noise (baked if missing)")
+    ap.add_argument("--noise-cache", help="a second reference (seed 1) in this .npz (baked if "
+                    "missing): the reference becomes the mean of both and its noise is printed")
     args = ap.parse_args(argv)
 
     import radiosity_baker
@@ -52,8 +52,10 @@ def main(argv=None):
     ref_s = time.perf_counter() - t
     noise = None
     if args.noise_cache:
+        # Reference = the mean of two seeds; its noise is half their difference.
         noise = shadow_scene.reference_noise(coarse, dense, args.ref_spp, args.ref_cache,
-                                             args.noise_cache)
+                                             args.noise_cache) / np.sqrt(2.0)
+        ref = 0.5 * (ref + shadow_scene.reference(coarse, dense, args.ref_spp, args.noise_cache, seed=1))
     scene = shadow_scene.export()
     faces = shadow_scene.floor_faces_of(scene, points)
 
@@ -66,8 +68,9 @@ def main(argv=None):
         print(rows[-1], flush=True)
 
     lines = [f"Shadow scene, error vs Cycles {args.ref_spp} spp on a {shadow_scene.DENSE}² dense "
-             f"floor (reference bake {ref_s:.0f} s; 0 if cached), patch size {PATCH} m."
-             + (f" The reference's own noise (two seeds): {noise:.2%}." if noise is not None else ""),
+             f"floor (reference bake {ref_s:.0f} s; ≈0 when cached), patch size {PATCH} m."
+             + (f" Reference: the mean of two seeds; its own noise {noise:.2%} (half their "
+                "difference), included in every error below." if noise is not None else ""),
              "",
              "| mesh | element size (m) | max depth | elements | elements per level | time (s) | error |",
              "|---|---|---|---|---|---|---|"]

@@ -1,12 +1,56 @@
-"""Log-log scatter panels as PNG without matplotlib (reuses the raster primitives of
-``bench/form_factors.py``): for the benchmark pictures in docs/."""
+"""Log-log scatter panels as PNG without matplotlib (a 3×5 pixel font, lines, an 8-bit PNG
+writer): the benchmark pictures in docs/."""
 import numpy as np
 
-from bench.form_factors import _FONT, _line, _text, write_png
+import struct
+import zlib
 
-# Letters the shared 3×5 font lacks.
+_FONT = {  # 3×5 glyphs, rows top to bottom, bits left to right
+    "0": "111101101101111", "1": "010110010010111", "2": "111001111100111", "3": "111001111001111",
+    "4": "101101111001001", "5": "111100111001111", "6": "111100111101111", "7": "111001001001001",
+    "8": "111101111101111", "9": "111101111001111", "-": "000000111000000", ".": "000000000000010",
+    "=": "000111000111000", " ": "000000000000000", "(": "001010010010001", ")": "100010010010100",
+    "A": "010101111101101", "B": "110101110101110", "C": "011100100100011", "D": "110101101101110",
+    "E": "111100110100111", "H": "101101111101101", "I": "111010010010111", "K": "101110100110101",
+    "L": "100100100100111", "M": "101111111101101", "N": "110101101101101", "O": "010101101101010",
+    "P": "110101110100100", "R": "110101110101101", "S": "011100010001110", "T": "111010010010010",
+    "U": "101101101101111", "V": "101101101101010", "X": "101101010101101", "Y": "101101010010010",
+    "/": "001001010100100",
+}
+# Letters added later.
 _FONT.update({"F": "111100110100100", "G": "111100101101111", "W": "101101101111101",
               "J": "001001001101111", "Q": "111101101111001", "Z": "111001010100111"})
+
+
+def _text(img, x, y, s, colour=(0, 0, 0), scale=2):
+    for ch in s.upper():
+        glyph = _FONT.get(ch, _FONT[" "])
+        for k, bit in enumerate(glyph):
+            if bit == "1":
+                r, c = divmod(k, 3)
+                img[y + r * scale:y + (r + 1) * scale, x + c * scale:x + (c + 1) * scale] = colour
+        x += 4 * scale
+
+
+def _line(img, x0, y0, x1, y1, colour):
+    n = int(max(abs(x1 - x0), abs(y1 - y0))) + 1
+    xs = np.round(np.linspace(x0, x1, n)).astype(int)
+    ys = np.round(np.linspace(y0, y1, n)).astype(int)
+    ok = (xs >= 0) & (xs < img.shape[1]) & (ys >= 0) & (ys < img.shape[0])
+    img[ys[ok], xs[ok]] = colour
+
+
+def write_png(path, img):
+    """Write an (h, w, 3) uint8 image as an 8-bit RGB PNG."""
+    h, w, _ = img.shape
+    raw = b"".join(b"\x00" + img[r].tobytes() for r in range(h))
+
+    def chunk(tag, data):
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
+    with open(path, "wb") as f:
+        f.write(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+                + chunk(b"IDAT", zlib.compress(raw, 9)) + chunk(b"IEND", b""))
+
 
 PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
            (140, 86, 75)]

@@ -546,7 +546,7 @@ def assemble(scene, grid, leaves, element_size, patch_size, tol=TOLERANCES):
 
     patch_poly = grid.patch_polygon
     patch_face = grid.patch_face
-    P0, E0, R0 = len(patch_face), len(leaves), n_recv
+    P0, R0 = len(patch_face), n_recv
     _, p_area = polygon_normals(patch_poly)
     p_normal = normals[patch_face]
     p_size = np.max(np.linalg.norm(patch_poly - np.roll(patch_poly, -1, axis=1), axis=2), axis=1)

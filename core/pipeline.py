@@ -1,5 +1,5 @@
 """One bake, end to end: validate → hierarchy → Embree scene → direct light → solve → output."""
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 import logging
 import time
 from typing import Callable, Dict, Optional, Tuple

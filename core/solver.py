@@ -656,7 +656,7 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
     """
     rng = np.random.default_rng(settings.seed)
     rows = _Rows(h, caster, settings, tol, rng)
-    R, E = h.n_receivers, h.n_elements
+    R = h.n_receivers
     ev = h.element_vertices
     w = _corner_weights(h)
     twin = _twin(h)

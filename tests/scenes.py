@@ -29,7 +29,6 @@ def room(size=(2.0, 2.0, 1.5), resolution=6, rho=0.6, window=None, names=None):
     else:
         x0, x1, y0, y1 = window
         xs, ys = (0.0, x0, x1, sx), (0.0, y0, y1, sy)
-        parts = []
         off = 0
         verts, faces = [], []
         for a in range(3):

@@ -7,7 +7,7 @@ import pytest
 from radiosity_baker.core import BakeSettings, bake_scene
 from radiosity_baker.core import demo_scenes as ds
 from radiosity_baker.core.errors import InvalidGeometryError, InvalidSettingsError, NoLightError
-from radiosity_baker.core.scene import Geometry, Materials, Scene, validate
+from radiosity_baker.core.scene import Materials, validate
 
 
 def furnace(rho, le=1.0, resolution=3):

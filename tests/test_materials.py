@@ -2,7 +2,6 @@
 node trees)."""
 import bpy
 import numpy as np
-import pytest
 
 from radiosity_baker.operators.adapter import DEFAULT_REFLECTANCE, read_material
 
