@@ -732,8 +732,9 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
         steps += 1
         if progress is not None:
             kept = max(total0 - escaped, 1e-300)
-            frac = min(1.0, max(0.0, np.log(max(remaining, 1e-300) / kept) / log_target))
-            progress(frac, f"shot {shots} patches, unshot {remaining / kept:.2%}")
+            left = float((power @ LUMINANCE).sum())      # after this step's shots
+            frac = min(1.0, max(0.0, np.log(max(left, 1e-300) / kept) / log_target))
+            progress(frac, f"shot {shots} patches, unshot {min(left / kept, 1.0):.2%}")
 
     # Cohen's ambient term for what is left: ΣΔΦ / ΣA / (1 − ρ̄) over the surfaces light reached.
     ambient = np.zeros(3)
