@@ -245,11 +245,11 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
             return gather(hh, hh.receiver_emission, receivers, e_direct, caster, settings,
                           should_cancel=should_cancel, tol=tol)
 
-        if settings.max_depth and (len(scene.lights) or emits):
+        # Only when the output shows elements: on the input mesh (attribute output) a level of
+        # it measured no better on the Cornell box (2.90 % vs 2.86 %) at 1.5× the time.
+        if settings.element_output and settings.max_depth and (len(scene.lights) or emits):
             lit = first_bounce(h, np.arange(h.n_receivers), E_direct)
-            # On the input mesh (attribute output) one level is enough for the shooters; outputs
-            # that show elements get every level.
-            for _ in range(settings.max_depth if settings.element_output else 1):
+            for _ in range(settings.max_depth):
                 split = _split_mask(h, lit, settings)
                 if not split.any():
                     break

@@ -53,9 +53,9 @@ class BakeSettings:
         Most elements (per side) adaptive subdivision may create; the largest differences are
         split first.
     element_output : bool
-        The output shows elements (refined copies, lightmaps), so the radiance is refined after the
-        solve where it changes fast. Attribute output on the input mesh shows only the input
-        corners, whose values this does not change, so it is skipped there.
+        The output shows elements (refined copies, lightmaps): adaptive subdivision runs (before
+        the solve from the first bounce, after it from the solved radiance). Attribute output on
+        the input mesh shows only the input corners, so it keeps the uniform elements.
     form_factor_method : str
         ``"HYBRID"`` (analytic point-to-polygon form factor × ray-cast visibility, Baum et al.
         1989), ``"HEMICUBE"`` (Cohen & Greenberg 1985, rays through the cells of a hemicube at
