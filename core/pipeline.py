@@ -237,7 +237,11 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
         # of every emitting patch — cheap: only emitters shoot, only new vertices are lit again):
         # elements across which it changes fast (a shadow edge, the hot spot on a ceiling next
         # to a lamp) are split before the solve, so that they shoot the right power.
-        emits = bool((h.receiver_emission > 0).any())
+        # Outputs that show elements use the whole first bounce, every level; a colour attribute
+        # on the input mesh uses one level from Blender lights only (a sun patch's edge must not
+        # smear into the indirect light; emitters' hot spots measured no gain there, at 1.5× the
+        # time on the Cornell box).
+        emits = bool((h.receiver_emission > 0).any()) and settings.element_output
 
         def first_bounce(hh, receivers, e_direct):
             if not emits:
@@ -245,11 +249,9 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
             return gather(hh, hh.receiver_emission, receivers, e_direct, caster, settings,
                           should_cancel=should_cancel, tol=tol)
 
-        # Only when the output shows elements: on the input mesh (attribute output) a level of
-        # it measured no better on the Cornell box (2.90 % vs 2.86 %) at 1.5× the time.
-        if settings.element_output and settings.max_depth and (len(scene.lights) or emits):
+        if settings.max_depth and (len(scene.lights) or emits):
             lit = first_bounce(h, np.arange(h.n_receivers), E_direct)
-            for _ in range(settings.max_depth):
+            for _ in range(settings.max_depth if settings.element_output else 1):
                 split = _split_mask(h, lit, settings)
                 if not split.any():
                     break

@@ -53,9 +53,10 @@ class BakeSettings:
         Most elements (per side) adaptive subdivision may create; the largest differences are
         split first.
     element_output : bool
-        The output shows elements (refined copies, lightmaps): adaptive subdivision runs (before
-        the solve from the first bounce, after it from the solved radiance). Attribute output on
-        the input mesh shows only the input corners, so it keeps the uniform elements.
+        The output shows elements (refined copies, lightmaps): adaptive subdivision runs fully
+        (before the solve from the first bounce, after it from the solved radiance). Attribute
+        output on the input mesh shows only the input corners: there only one level is split
+        before the solve, where Blender lights change fast (a sun patch's edge).
     form_factor_method : str
         ``"HYBRID"`` (analytic point-to-polygon form factor × ray-cast visibility, Baum et al.
         1989), ``"HEMICUBE"`` (Cohen & Greenberg 1985, rays through the cells of a hemicube at
