@@ -26,6 +26,8 @@ def run(scene, points, faces, keep, ref, **kw):
     t = time.perf_counter()
     result = bake_scene(scene, BakeSettings(patch_size=PATCH, element_output=True, **kw))
     seconds = time.perf_counter() - t
+    # Face indices of the validated scene the bake used (validation may reorder faces).
+    faces = shadow_scene.floor_faces_of(result.scene, points)
     err = shadow_scene.luminance_error(result.radiance_at(faces, points), ref, keep)
     levels = np.bincount(result.hierarchy.leaves.level.astype(np.int64))
     return dict(elements=result.hierarchy.n_elements // 2, seconds=seconds, error=err,

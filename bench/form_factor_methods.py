@@ -69,6 +69,7 @@ def shadow(ref_spp, cache):
         r = bake_scene(scene, BakeSettings(form_factor_method=method, element_size=0.2, patch_size=0.8,
                                            max_depth=2, element_output=True, **kw))
         dt = time.perf_counter() - t
+        faces = shadow_scene.floor_faces_of(r.scene, points)   # the validated scene's indices
         rows.append((method, kw, dt, shadow_scene.luminance_error(r.radiance_at(faces, points), ref, keep)))
         print("shadow", rows[-1], flush=True)
     return rows

@@ -87,8 +87,9 @@ class BakeResult:
     report: BakeReport
 
     def radiance_at(self, face, points):
-        """Exitant radiance (k, 3) of the shown side at world ``points`` (k, 3) lying on input
-        faces ``face`` (k,): interpolated over the element holding each point (zero off the face).
+        """Exitant radiance (k, 3) of the shown side at world ``points`` (k, 3) lying on faces
+        ``face`` (k,) of :attr:`scene` (the validated scene: validation may split warped quads and
+        so renumber faces): interpolated over the element holding each point (zero off the face).
         """
         h = self.hierarchy
         face = np.asarray(face, np.int64)
