@@ -11,7 +11,7 @@ from .lights import direct_irradiance
 from .raycast import RayCaster
 from .scene import Scene, validate
 from .settings import BakeSettings
-from .solver import LUMINANCE, Solution, gather, solve
+from .solver import LUMINANCE, Solution, gather, scatter, solve
 from .tolerances import TOLERANCES
 
 log = logging.getLogger(__name__)
@@ -167,9 +167,7 @@ def _scatter_direct(h, receivers, e_direct):
     """Exitant radiance at ``receivers`` from their direct irradiance alone (both sides)."""
     full = np.zeros((h.n_receivers, 3))
     full[receivers] = e_direct / np.pi
-    R0 = h.n_receivers // 2
-    twin = (np.arange(h.n_receivers) + R0) % h.n_receivers
-    return (h.receiver_rho * full + (h.receiver_tau * full)[twin])[receivers]
+    return scatter(h, full)[receivers]
 
 
 def _carry(ref, old_values, new_values_at_new):

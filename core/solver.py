@@ -631,6 +631,11 @@ def _incident(got, corner_values, w, reachable, ev, R):
     return np.stack([np.bincount(idx, weights[:, c], minlength=R) for c in range(3)], axis=1)
 
 
+def scatter(h, incident):
+    """Exitant radiance (R, 3) from incident (R, 3) radiance-units light at every receiver."""
+    return _scatter(h, incident, _twin(h))
+
+
 def _scatter(h, incident, twin):
     """Exitant radiance from incident (R, 3): reflected on its side, transmitted to the other."""
     return h.receiver_rho * incident + (h.receiver_tau * incident)[twin]
