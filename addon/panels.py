@@ -34,6 +34,11 @@ def _draw(layout, context):
     out.prop(props, "material_hookup")
     out.prop(props, "selected_only")
     out.prop(props, "skip_degenerate")
+    sol = layout.column(heading="Solver")
+    sol.prop(props, "solver")
+    sol.prop(props, "overshoot")
+    if props.solver in ("AUTO", "GAUSS_SEIDEL", "JACOBI"):
+        sol.prop(props, "matrix_budget_mb")
     lim = layout.column(heading="Limits")
     lim.prop(props, "max_shots")
     lim.prop(props, "max_seconds")
@@ -45,8 +50,15 @@ def _draw(layout, context):
         box = layout.box()
         box.label(text=f"Last bake: {rep['total_seconds']:.2f} s, {rep['elements'] // 2} elements",
                   icon="INFO")
-        box.label(text=f"{rep['shots']} shots, {rep['rays'] / 1e6:.1f} M rays, "
+        solver = rep.get("solver", "PROGRESSIVE")
+        steps = (f"{rep['shots']} shots" if solver == "PROGRESSIVE"
+                 else f"{rep.get('iterations', 0)} {solver.replace('_', '-').title()} sweeps")
+        box.label(text=f"{steps}, {rep['rays'] / 1e6:.1f} M rays, "
                        f"unshot {rep['unshot_fraction']:.2%}")
+        energy = rep.get("energy") or {}
+        box.label(text=f"Error estimate ≤ {rep.get('error_estimate', 0.0):.2%}, escaped "
+                       f"{rep['escaped_fraction']:.1%}, energy balance "
+                       f"{energy.get('balance_error', 0.0):.0e}")
         for w in rep.get("warnings", [])[:6]:
             box.label(text=w, icon="ERROR")
 

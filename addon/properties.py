@@ -53,6 +53,24 @@ def setting_props():
         "hemicube_resolution": IntProperty(
             name="Hemicube Resolution", description="Cells along a hemicube's top face (even)",
             default=_DEFAULT.hemicube_resolution, min=2, max=1024, step=2),
+        "solver": EnumProperty(
+            name="Solver", description="How the light is spread once the form factors are known",
+            items=[("AUTO", "Automatic", "Gauss-Seidel where the full matrix fits the memory "
+                    "budget, progressive refinement otherwise"),
+                   ("PROGRESSIVE", "Progressive", "Shoot the brightest patches first (Cohen et "
+                    "al. 1988): cost follows the patches, memory stays small"),
+                   ("GAUSS_SEIDEL", "Gauss-Seidel", "Gather with the full matrix, updating in "
+                    "place: for small scenes"),
+                   ("JACOBI", "Jacobi", "Gather with the full matrix, all receivers at once")],
+            default=_DEFAULT.solver),
+        "overshoot": BoolProperty(
+            name="Overshoot", description="Shoot the light each patch is still expected to "
+            "receive too (bright interiors converge in far fewer shots)",
+            default=_DEFAULT.overshoot),
+        "matrix_budget_mb": FloatProperty(
+            name="Matrix Memory", description="Memory (MB) the full-matrix solvers may use; "
+            "Automatic picks progressive above it", default=_DEFAULT.matrix_budget_mb, min=0.0,
+            soft_max=8192.0),
         "max_shots": IntProperty(name="Max Shots", description="Hard limit on patches shot",
                                  default=_DEFAULT.max_shots, min=1),
         "max_seconds": FloatProperty(name="Time Limit", description="Hard limit on the solve's "
@@ -100,6 +118,9 @@ def core_settings(values):
         element_budget=int(values["element_budget"]),
         form_factor_method=values["form_factor_method"],
         hemicube_resolution=int(values["hemicube_resolution"]) // 2 * 2 or 2,
+        solver=values["solver"],
+        overshoot=bool(values["overshoot"]),
+        matrix_budget_mb=float(values["matrix_budget_mb"]),
     )
 
 

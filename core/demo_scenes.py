@@ -201,3 +201,12 @@ def shadow_room(floor_resolution=4, wall_resolution=4):
                      (1.5 + h, 1.5 + h, sz - 0.1), (1.5 + h, 1.5 - h, sz - 0.1)])
     specs.append(MeshSpec("Lamp", lamp, np.array([[0, 1, 2, 3]]), "Lamp"))
     return specs, SHADOW_MATERIALS
+
+
+def bright_room(rho=0.9, resolution=3):
+    """:func:`shadow_room` with every surface of reflectance ``rho``: a bright interior whose
+    light takes many bounces to settle (the overshooting benchmark). Returns (specs, materials)."""
+    specs, mats = shadow_room(resolution, resolution)
+    grey = (float(rho),) * 3
+    return specs, {name: (grey if emit == (0.0, 0.0, 0.0) else refl, emit)
+                   for name, (refl, emit) in mats.items()}

@@ -38,6 +38,16 @@ class BakeReport:
     rays_skipped: int = 0
     #: Side-0 elements per quadtree level.
     element_levels: Tuple[int, ...] = ()
+    #: The solver that ran ("PROGRESSIVE", "GAUSS_SEIDEL", "JACOBI") and its steps (shooting
+    #: steps or sweeps).
+    solver: str = "PROGRESSIVE"
+    iterations: int = 0
+    #: What the solve left to the ambient term, relative to the mean exitant radiance: a bound on
+    #: the remaining solver error (not the discretisation's).
+    error_estimate: float = 0.0
+    #: Power entering the solve and where it went, W (luminance): emitted, absorbed, escaped,
+    #: unshot; and |emitted − absorbed − escaped − unshot| / emitted.
+    energy: Dict[str, float] = None
 
     def as_dict(self) -> dict:
         """Plain data (for JSON, the UI and scripts)."""
@@ -47,7 +57,9 @@ class BakeReport:
                 "unshot_fraction": self.unshot_fraction, "escaped_fraction": self.escaped_fraction,
                 "element_size": self.element_size, "patch_size": self.patch_size,
                 "warnings": list(self.warnings), "objects": list(self.objects),
-                "rays_skipped": self.rays_skipped, "element_levels": list(self.element_levels)}
+                "rays_skipped": self.rays_skipped, "element_levels": list(self.element_levels),
+                "solver": self.solver, "iterations": self.iterations,
+                "error_estimate": self.error_estimate, "energy": dict(self.energy or {})}
 
     @property
     def total_seconds(self) -> float:
@@ -61,7 +73,8 @@ class BakeReport:
     def summary(self) -> str:
         return (f"{self.total_seconds:.2f} s, {self.patches} patches, {self.elements} elements, "
                 f"{self.shots} shots, {self.rays / 1e6:.1f} M rays "
-                f"({self.rays_per_second / 1e6:.2f} M rays/s), unshot {self.unshot_fraction:.2%}")
+                f"({self.rays_per_second / 1e6:.2f} M rays/s), {self.solver.lower()} solver, "
+                f"unshot {self.unshot_fraction:.2%}, error ≤ {self.error_estimate:.2%}")
 
 
 @dataclass(frozen=True)
@@ -183,6 +196,14 @@ def _carry(ref, old_values, new_values_at_new):
     return out
 
 
+def _energy_dict(energy):
+    """The energy balance as plain data."""
+    if energy is None:
+        return {}
+    return {"emitted_w": energy.emitted, "absorbed_w": energy.absorbed,
+            "escaped_w": energy.escaped, "unshot_w": energy.unshot, "balance_error": energy.error}
+
+
 def auto_sizes(scene: Scene, settings: BakeSettings):
     """Element and patch size in scene units: the settings', or derived from the scene size."""
     element = settings.element_size or scene.diagonal / 20.0
@@ -215,7 +236,13 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     """
     seconds = {}
     warnings = list(scene.warnings)
-    report = progress or (lambda f, m: None)
+    done = [0.0]
+
+    def report(fraction, message):
+        # Never backwards: overshooting can raise the unshot power for a step.
+        done[0] = max(done[0], min(1.0, float(fraction)))
+        if progress is not None:
+            progress(done[0], message)
 
     t = time.perf_counter()
     scene, more = validate(scene, settings.skip_degenerate, tol)
@@ -297,6 +324,10 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
         caster.close()
     sol = replace(sol, receiver_radiance=L, gathered=reached)
 
+    if sol.energy is not None and sol.energy.error > 1e-3:
+        # A bookkeeping failure, not bad input: power appeared or vanished in the solve.
+        raise FloatingPointError(f"Energy balance off by {sol.energy.error:.2e} of the emitted "
+                                 "power; nothing was written")
     if sol.unshot_fraction > settings.unshot_threshold:
         warnings.append(f"Stopped at the shot/time limit with {sol.unshot_fraction:.1%} of the power "
                         f"unshot (target {settings.unshot_threshold:.1%})")
@@ -310,7 +341,9 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
                      unshot_fraction=sol.unshot_fraction, element_size=element_size,
                      patch_size=patch_size, warnings=tuple(warnings),
                      escaped_fraction=sol.escaped_fraction, rays_skipped=sol.rays_skipped,
-                     element_levels=tuple(int(x) for x in np.bincount(h.leaves.level.astype(np.int64))))
+                     element_levels=tuple(int(x) for x in np.bincount(h.leaves.level.astype(np.int64))),
+                     solver=sol.solver, iterations=sol.steps, error_estimate=sol.error_estimate,
+                     energy=_energy_dict(sol.energy))
     log.info("bake: %s", rep.summary())
     report(1.0, "done")
     return BakeResult(scene, h, sol, corner, side, rep)

@@ -8,6 +8,8 @@ from .errors import InvalidSettingsError
 SIDE_OUTPUT_MODES = ("AUTO", "FRONT")
 #: Values accepted by :attr:`BakeSettings.form_factor_method`.
 FORM_FACTOR_METHODS = ("HYBRID", "HEMICUBE", "MONTE_CARLO")
+#: Values accepted by :attr:`BakeSettings.solver`.
+SOLVERS = ("AUTO", "PROGRESSIVE", "GAUSS_SEIDEL", "JACOBI")
 
 
 @dataclass(frozen=True)
@@ -29,7 +31,7 @@ class BakeSettings:
         Stop shooting when unshot power falls below this fraction of the power first emitted
         (mesh emission plus first reflection of Blender lights).
     max_shots : int
-        Hard limit on shooting steps (patches shot).
+        Hard limit on patches shot (the gathering solvers count a sweep as every patch shot once).
     max_seconds : float
         Hard limit on the solve's wall time.
     shots_per_step : int
@@ -64,6 +66,17 @@ class BakeSettings:
         shooting patch).
     hemicube_resolution : int
         Cells along the top face of a hemicube (``"HEMICUBE"`` only); even.
+    solver : str
+        ``"PROGRESSIVE"`` (shooting, Cohen et al. 1988: cost follows the patches, memory the
+        cached rows), ``"GAUSS_SEIDEL"`` or ``"JACOBI"`` (gathering with the full receiver ×
+        receiver matrix), or ``"AUTO"``: Gauss-Seidel where that matrix fits
+        ``matrix_budget_mb``, progressive otherwise.
+    matrix_budget_mb : float
+        Memory the full-matrix solvers may use (8 bytes × receivers²).
+    overshoot : bool
+        Progressive refinement shoots, with each patch's unshot light, the light it is expected to
+        receive later (its albedo × the ambient radiance of all unshot power; Feda & Purgathofer
+        1992): bright interiors reach a given unshot fraction in far fewer shots.
     skip_degenerate : bool
         Skip zero-area faces (with a warning) instead of refusing the bake.
     form_factor_cache_mb : float
@@ -93,6 +106,9 @@ class BakeSettings:
     element_output: bool = False
     form_factor_method: str = "HYBRID"
     hemicube_resolution: int = 64
+    solver: str = "AUTO"
+    matrix_budget_mb: float = 256.0
+    overshoot: bool = True
     skip_degenerate: bool = False
     form_factor_cache_mb: float = 512.0
     seed: int = 0
@@ -128,6 +144,10 @@ class BakeSettings:
             bad("form_factor_method", f"must be one of {', '.join(FORM_FACTOR_METHODS)}")
         if self.hemicube_resolution < 2 or self.hemicube_resolution % 2:
             bad("hemicube_resolution", "must be an even number of at least 2")
+        if self.solver not in SOLVERS:
+            bad("solver", f"must be one of {', '.join(SOLVERS)}")
+        if not self.matrix_budget_mb >= 0:
+            bad("matrix_budget_mb", "must be zero or positive")
         if self.threads < 0:
             bad("threads", "must be 0 (all cores) or positive")
 

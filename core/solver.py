@@ -137,6 +137,11 @@ class Solution:
     seconds_form_factors : float — time spent computing rows (rays included)
     gathered : (R,) bool — receivers that light reached
     rays_skipped : int — shadow rays not cast because the pair was known unoccluded
+    solver : str — which solver ran (``"PROGRESSIVE"``, ``"GAUSS_SEIDEL"``, ``"JACOBI"``);
+        ``steps`` counts its shooting steps or sweeps
+    error_estimate : float — the part of the answer the solve left to the ambient term,
+        relative to the mean exitant radiance (luminance): a bound on the remaining error
+    energy : EnergyBalance — emitted, absorbed, escaped and unshot power
     """
 
     receiver_radiance: np.ndarray
@@ -149,6 +154,9 @@ class Solution:
     seconds_form_factors: float
     gathered: np.ndarray = None
     rays_skipped: int = 0
+    solver: str = "PROGRESSIVE"
+    error_estimate: float = 0.0
+    energy: "EnergyBalance" = None
 
 
 class _Rows:
@@ -239,6 +247,15 @@ class _Rows:
             row = self.cache.get(p) or fresh[p]
             out.append(row)
         return out
+
+    def full_rows(self, patches):
+        """Rows of ``patches`` to every receiver (not cached), energy-conserving: for the
+        full-matrix solvers."""
+        t0 = time.perf_counter()
+        got = self.gather_rows(patches, None)
+        self.seconds += time.perf_counter() - t0
+        self.computed += len(got)
+        return got
 
     def _expand(self, shooters, s_loc):
         """(pair, element) entries for pairs: every element of each pair's patch."""
@@ -609,25 +626,34 @@ def _twin(h):
     return (np.arange(h.n_receivers) + R0) % h.n_receivers
 
 
+def _entries(got, w, reachable, ev):
+    """The rows ``got`` as (receiver (n,), element (n,), corner coefficients (n, 4)): receiver r
+    gathers Σ coef · (the element's corner values) from each entry.
+
+    Far entries spread their form factor over the element's corners by ``w``; near entries carry
+    their own per-corner coefficients, re-weighted over the corners light can reach
+    (``reachable`` (R,) bool, or None for all): a corner no light ever reached lies under an
+    object (the floor under a block), and the visible part of the element next to it is lit like
+    its reachable corners, not darkened by the enclosed one.
+    """
+    far_e = np.concatenate([g[1] for g in got]).astype(np.int64)
+    far_c = np.concatenate([g[2] for g in got]).astype(np.float64)[:, None] * w[far_e]
+    near_e = np.concatenate([g[4] for g in got]).astype(np.int64)
+    near_c = np.concatenate([g[5] for g in got]).astype(np.float64).reshape(-1, 4)
+    if reachable is not None and len(near_e):
+        g_live = near_c * reachable[ev[near_e]]
+        s_all, s_live = near_c.sum(axis=1), g_live.sum(axis=1)
+        near_c = np.where((s_live > 0)[:, None],
+                          g_live * (s_all / np.where(s_live > 0, s_live, 1.0))[:, None], near_c)
+    idx = np.concatenate([g[0] for g in got] + [g[3] for g in got]).astype(np.int64)
+    return idx, np.concatenate([far_e, near_e]), np.concatenate([far_c, near_c])
+
+
 def _incident(got, corner_values, w, reachable, ev, R):
     """(R, 3) Σ F·L over the rows ``got``: what each receiver gathers (radiance units, before
     reflection) from shooters whose element corners carry ``corner_values`` (E, 4, 3)."""
-    idx = np.concatenate([g[0] for g in got] + [g[3] for g in got])
-    far_e = np.concatenate([g[1] for g in got])
-    elem_mean = np.einsum("ek,ekc->ec", w, corner_values)
-    far_w = np.concatenate([g[2].astype(np.float64) for g in got])[:, None] * elem_mean[far_e]
-    near_e = np.concatenate([g[4] for g in got])
-    near_g = np.concatenate([g[5].astype(np.float64) for g in got]).reshape(-1, 4)
-    # Interpolate over the element corners light can reach: a corner no light ever reached lies
-    # under an object (the floor under a block); the visible part of the element next to it is
-    # lit like its reachable corners, not darkened by the enclosed one.
-    live = reachable[ev[near_e]]
-    g_live = near_g * live
-    s_all, s_live = near_g.sum(axis=1), g_live.sum(axis=1)
-    near_g = np.where((s_live > 0)[:, None],
-                      g_live * (s_all / np.where(s_live > 0, s_live, 1.0))[:, None], near_g)
-    near_w = np.einsum("nk,nkc->nc", near_g, corner_values[near_e])
-    weights = np.concatenate([far_w, near_w])
+    idx, elem, coef = _entries(got, w, reachable, ev)
+    weights = np.einsum("nk,nkc->nc", coef, corner_values[elem])
     return np.stack([np.bincount(idx, weights[:, c], minlength=R) for c in range(3)], axis=1)
 
 
@@ -641,9 +667,132 @@ def _scatter(h, incident, twin):
     return h.receiver_rho * incident + (h.receiver_tau * incident)[twin]
 
 
+def matrix_bytes(h):
+    """Memory the full-matrix solvers need for ``h``: an (R, R) float64 gathering matrix."""
+    return 8 * h.n_receivers ** 2
+
+
+def choose_solver(h, settings):
+    """The solver a bake of ``h`` runs: the setting's, or for ``"AUTO"`` Gauss-Seidel where the
+    full matrix fits ``settings.matrix_budget_mb``, progressive refinement otherwise."""
+    if settings.solver != "AUTO":
+        return settings.solver
+    return ("GAUSS_SEIDEL" if matrix_bytes(h) <= settings.matrix_budget_mb * 2 ** 20
+            else "PROGRESSIVE")
+
+
+@dataclass(frozen=True)
+class EnergyBalance:
+    """Where the power injected into the solve went, in watts weighted by Rec. 709 luminance.
+
+    ``emitted`` is what enters the solve: mesh emission plus the first reflection (and
+    transmission) of Blender lights' irradiance (a lamp's light that hits nothing never enters).
+    ``unshot`` is what was still unshot (or, for the gathering solvers, the residual) when the
+    solve stopped; the ambient term shows it but it is neither absorbed nor escaped yet.
+
+    Attributes
+    ----------
+    emitted, absorbed, escaped, unshot : float — W (luminance)
+    """
+
+    emitted: float
+    absorbed: float
+    escaped: float
+    unshot: float
+
+    @property
+    def error(self) -> float:
+        """|emitted − absorbed − escaped − unshot| / emitted (0 when nothing was emitted)."""
+        if self.emitted <= 0:
+            return 0.0
+        return abs(self.emitted - self.absorbed - self.escaped - self.unshot) / self.emitted
+
+
+class _Context:
+    """What both solver families share: the hierarchy's weights, the initial light."""
+
+    def __init__(self, h, direct_irradiance, rows):
+        self.h = h
+        self.rows = rows
+        self.R = h.n_receivers
+        self.ev = h.element_vertices
+        self.w = _corner_weights(h)
+        self.valid = (self.w > 0)[:, :, None]
+        self.twin = _twin(h)
+        self.reflected = _scatter(h, direct_irradiance / np.pi, self.twin)
+        self.L0 = h.receiver_emission + self.reflected
+        # Receiver weights: Σ over the elements around a receiver of A_e · w — the area through
+        # which a receiver's radiance leaves as power; Σ_r weight_r · F_r is the fraction of a
+        # shot that lands on surfaces (the rest escapes).
+        self.rw = rows.receiver_weight
+        self.albedo = h.receiver_rho + h.receiver_tau
+        lit = direct_irradiance.max(axis=1) > 0
+        lit = lit | lit[self.twin] & (h.receiver_tau.max(axis=1) > 0)[self.twin]
+        self.lit = lit
+        self.emitted = float((self.rw @ self.L0) @ LUMINANCE)
+
+    def ambient(self, reached, unshot_power):
+        """Cohen's ambient radiance (3,) for ``unshot_power`` (3,) spread over the surfaces light
+        reached: ΣΔΦ / ΣA / (1 − ρ̄), ρ̄ the area-weighted albedo (reflected + transmitted)."""
+        h = self.h
+        active = reached[self.ev].any(axis=1)
+        area = h.element_area[active].sum()
+        if area <= 0:
+            return np.zeros(3), 0.0, np.zeros(3)
+        albedo = self.albedo[self.ev[active, 0]]
+        rho_bar = (h.element_area[active, None] * albedo).sum(0) / area
+        return unshot_power / area / np.maximum(1 - rho_bar, 1e-3), area, rho_bar
+
+    def finish(self, L, reached, unshot_power, unshot_signed, unshot_abs, absorbed, escaped,
+               settings, **kw):
+        """Add the ambient term, estimate the error, balance the energy → Solution.
+
+        unshot_power (3,): the unshot power the ambient term spreads (of surfaces light reaches);
+        unshot_signed (3,): all of it; unshot_abs (3,): all of it, unsigned corner by corner.
+        """
+        h = self.h
+        ambient = np.zeros(3)
+        error = 0.0
+        if self.emitted > 0:
+            amb, area, rho_bar = self.ambient(reached, unshot_power)
+            amb_abs, _, _ = self.ambient(reached, unshot_abs)
+            if settings.ambient:
+                ambient = amb
+                L = L + np.where(reached[:, None], self.albedo * ambient[None, :], 0.0)
+            # Error estimate: the part of the answer the solve did not compute (what the ambient
+            # term stands in for, unsigned), relative to the mean exitant radiance of the
+            # surfaces light reached — a bound, not the error itself: the ambient term usually
+            # gets most of it right.
+            mean_l = float((self.rw[reached] @ L[reached]) @ LUMINANCE) / max(
+                float(self.rw[reached].sum()), 1e-300)
+            if mean_l > 0:
+                error = float((rho_bar * amb_abs) @ LUMINANCE) / mean_l
+        if not settings.strict:
+            L = np.maximum(L, 0.0)       # overshooting can leave a hair below zero in the dark
+        else:
+            assert np.isfinite(L).all() and (L >= -1e-9 * max(L.max(), 1.0)).all()
+            L = np.maximum(L, 0.0)
+        kept = self.emitted - escaped
+        energy = EnergyBalance(emitted=np.pi * self.emitted, absorbed=np.pi * absorbed,
+                               escaped=np.pi * escaped,
+                               unshot=np.pi * float(unshot_signed @ LUMINANCE))
+        rows = self.rows
+        return Solution(receiver_radiance=L,
+                        unshot_fraction=float(unshot_abs @ LUMINANCE) / kept if kept > 0 else 0.0,
+                        escaped_fraction=escaped / self.emitted if self.emitted > 0 else 0.0,
+                        ambient=ambient, rows_computed=rows.computed,
+                        seconds_form_factors=rows.seconds, gathered=reached,
+                        rays_skipped=rows.rays_skipped, error_estimate=error, energy=energy, **kw)
+
+
 def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=None,
           tol=TOLERANCES):
-    """Shoot until the unshot power falls below ``settings.unshot_threshold`` of the first.
+    """Solve for the radiance at every receiver with the solver :func:`choose_solver` picks.
+
+    ``"PROGRESSIVE"``: shoot until the unshot power falls below ``settings.unshot_threshold`` of
+    the power that stays in the scene (Cohen et al. 1988), overshooting (``settings.overshoot``).
+    ``"GAUSS_SEIDEL"`` / ``"JACOBI"``: gather with the full (R, R) matrix until the residual — the
+    unshot power of the equivalent shooting — falls below the same threshold.
 
     Parameters
     ----------
@@ -661,60 +810,112 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
     """
     rng = np.random.default_rng(settings.seed)
     rows = _Rows(h, caster, settings, tol, rng)
-    R = h.n_receivers
-    ev = h.element_vertices
-    w = _corner_weights(h)
-    twin = _twin(h)
+    ctx = _Context(h, direct_irradiance, rows)
+    method = choose_solver(h, settings)
+    try:
+        if method == "PROGRESSIVE":
+            return _progressive(ctx, settings, progress, should_cancel, tol)
+        return _gathering(ctx, settings, method == "JACOBI", progress, should_cancel)
+    finally:
+        if rows.pool is not None:
+            rows.pool.shutdown(wait=False)
 
-    reflected = _scatter(h, direct_irradiance / np.pi, twin)
-    L = h.receiver_emission + reflected
+
+def _eta(t_start, frac):
+    """' · about N s left' from the elapsed time and the fraction done, or '' early on."""
+    elapsed = time.perf_counter() - t_start
+    if frac < 0.02 or elapsed < 0.5:
+        return ""
+    return f" · about {elapsed * (1 - frac) / frac:.0f} s left"
+
+
+def _progress_fraction(left, kept, target):
+    """Fraction done on a log scale: unshot from 1 down to ``target`` of what stays."""
+    if kept <= 0:
+        return 1.0
+    return min(1.0, max(0.0, np.log(max(left, 1e-300) / kept) / np.log(target)))
+
+
+def _receiving(h, gathered):
+    """(P,) bool: patches with an element corner that light reached."""
+    return np.bincount(h.element_patch, gathered[h.element_vertices].any(axis=1),
+                       minlength=h.n_patches) > 0
+
+
+def _progressive(ctx, settings, progress, should_cancel, tol):
+    """Progressive refinement shooting with overshooting.
+
+    Unshot radiance is signed: with ``settings.overshoot`` a shooting patch also shoots the light
+    it is expected to receive later — its albedo times the ambient radiance of everything still
+    unshot (Feda & Purgathofer 1992) — and keeps the negative of that as its unshot radiance; the
+    light it then receives cancels it instead of being shot again. Patches are chosen by the size
+    of their unshot power, either sign.
+    """
+    h, rows, R, ev, w = ctx.h, ctx.rows, ctx.R, ctx.ev, ctx.w
+    twin, valid = ctx.twin, ctx.valid
+    L = ctx.L0.copy()
     # Unshot radiance per element corner (E, 4, 3); an element's unshot is the w-weighted mean.
-    corner_unshot = h.patch_emission[h.element_patch][:, None, :] + reflected[ev]
-    corner_unshot[h.element_nverts == 3, 3] = 0.0
+    corner_unshot = h.patch_emission[h.element_patch][:, None, :] + ctx.reflected[ev]
+    corner_unshot *= valid
     patch_order, patch_start = rows.patch_order, rows.patch_start
+    patch_albedo = np.zeros((h.n_patches, 3))
+    patch_albedo[h.element_patch] = ctx.albedo[ev[:, 0]]
 
     def patch_power():
         a = h.element_area[:, None] * np.einsum("ek,ekc->ec", w, corner_unshot)
         return np.stack([np.bincount(h.element_patch, a[:, c], minlength=h.n_patches)
                          for c in range(3)], axis=1)
 
-    # Receiver weights: Σ over the elements around a receiver of A_e · w — the area through which a
-    # receiver's gathered radiance re-enters as unshot power; Σ_r weight_r · F_r is the fraction
-    # of a shot that lands on surfaces (the rest escapes).
-    receiver_weight = np.bincount(ev.ravel(), (h.element_area[:, None] * w).ravel(), minlength=R)
+    def patch_size(extra=None):
+        # Unsigned, corner by corner: overshooting leaves corners of one patch above and below
+        # zero, which a signed sum would cancel. With ``extra`` (P, 3): of unshot + overshoot.
+        c = corner_unshot if extra is None else corner_unshot + extra[h.element_patch][:, None, :]
+        a = h.element_area * np.einsum("ek,ek->e", w, np.abs(c) @ LUMINANCE)
+        return np.bincount(h.element_patch, a, minlength=h.n_patches)
 
     power = patch_power()
-    total0 = float((power @ LUMINANCE).sum())
-    escaped = 0.0
-    gathered = (direct_irradiance.max(axis=1) > 0)     # receivers that light reaches
-    gathered = gathered | gathered[twin] & (h.receiver_tau.max(axis=1) > 0)[twin]
+    total0 = ctx.emitted
+    escaped = absorbed = 0.0
+    gathered = ctx.lit.copy()                         # receivers that light reaches
     reachable = gathered | (h.receiver_emission.max(axis=1) > 0)
     shots = steps = 0
     t_start = time.perf_counter()
-    remaining = total0
-    log_target = np.log(settings.unshot_threshold)
     while total0 > 0:
-        lum = power @ LUMINANCE
-        remaining = float(lum.sum())
-        if remaining <= settings.unshot_threshold * (total0 - escaped):
+        size = patch_size()
+        left = float(size.sum())
+        if left <= settings.unshot_threshold * (total0 - escaped):
             break
         if should_cancel is not None and should_cancel():
             raise BakeCancelled("Bake cancelled; nothing was written")
         if shots >= settings.max_shots or time.perf_counter() - t_start > settings.max_seconds:
             break
-        k = min(settings.shots_per_step, int((lum > 0).sum()))
-        chosen = np.argpartition(-lum, k - 1)[:k]
-        chosen = chosen[np.argsort(-lum[chosen])]
-        chosen = chosen[lum[chosen] > 0]
-        dL = power[chosen] / h.patch_area[chosen, None]
+        extra_all = np.zeros((h.n_patches, 3))
+        if settings.overshoot:
+            # Only patches that receive light expect more of it (not a wall's outer side).
+            receives = _receiving(h, gathered)
+            amb, _, _ = ctx.ambient(gathered, power[receives].sum(axis=0))
+            extra_all = patch_albedo * np.maximum(amb, 0.0)[None, :] * receives[:, None]
+        # Patches are ranked by what they would shoot now: unshot plus the overshoot.
+        rank = patch_size(extra_all) if settings.overshoot else size
+        k = min(settings.shots_per_step, int((rank > 0).sum()))
+        if k == 0:
+            break
+        chosen = np.argpartition(-rank, k - 1)[:k]
+        chosen = chosen[np.argsort(-rank[chosen])]
+        chosen = chosen[rank[chosen] > 0]
+        extra = extra_all[chosen]
+        elems = [patch_order[patch_start[p]:patch_start[p + 1]] for p in chosen]
+        for e, x in zip(elems, extra):
+            corner_unshot[e] += x * valid[e]
         got = rows.get([int(p) for p in chosen])
         incident = _incident(got, corner_unshot, w, reachable, ev, R)
-        for p in chosen:
-            corner_unshot[patch_order[patch_start[p]:patch_start[p + 1]]] = 0.0
+        shot = float(((power[chosen] + h.patch_area[chosen, None] * extra) @ LUMINANCE).sum())
+        for e, x in zip(elems, extra):
+            corner_unshot[e] = -x * valid[e]
         # What did not land on a surface left the scene (a window, a wall's outer side).
-        shot = float((h.patch_area[chosen, None] * dL @ LUMINANCE).sum())
-        landed = float((receiver_weight @ incident) @ LUMINANCE)
-        escaped += max(0.0, shot - landed)
+        landed = ctx.rw @ incident
+        escaped += shot - float(landed @ LUMINANCE)
+        absorbed += float((ctx.rw @ (incident * (1 - ctx.albedo))) @ LUMINANCE)
         if settings.strict and settings.form_factor_method != "HEMICUBE":
             # A point's form factors to everything it sees sum to at most its hemisphere (1).
             # (The hemicube's receiver values come from reciprocity with the shooter's hemicube,
@@ -726,43 +927,143 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
         L += inc
         gathered |= inc.max(axis=1) > 0
         reachable |= gathered
-        corner_unshot += inc[ev] * (w[:, :, None] > 0)
+        corner_unshot += inc[ev] * valid
         new_power = patch_power()
         if settings.strict:
-            new_lum = float((new_power @ LUMINANCE).sum())
-            assert np.isfinite(inc).all() and (inc >= 0).all(), "negative or non-finite gather"
-            assert new_lum <= remaining * (1 + tol.invariant_slack), "unshot power rose"
+            assert np.isfinite(inc).all(), "non-finite gather"
+            if not settings.overshoot:
+                assert (inc >= 0).all(), "negative gather without overshooting"
+                landed_lum = float(landed @ LUMINANCE)
+                assert landed_lum <= shot * (1 + tol.landed_slack), (
+                    f"a step landed {landed_lum / shot:.4f} × the power it shot")
+                if ctx.albedo.max() * (1 + tol.landed_slack) < 1:
+                    new_left = float(patch_size().sum())
+                    assert new_left <= left * (1 + tol.invariant_slack), "unshot power rose"
         power = new_power
         shots += len(chosen)
         steps += 1
         if progress is not None:
+            now = float(patch_size().sum())
             kept = max(total0 - escaped, 1e-300)
-            left = float((power @ LUMINANCE).sum())      # after this step's shots
-            frac = min(1.0, max(0.0, np.log(max(left, 1e-300) / kept) / log_target))
-            progress(frac, f"shot {shots} patches, unshot {min(left / kept, 1.0):.2%}")
+            frac = _progress_fraction(now, kept, settings.unshot_threshold)
+            progress(frac, f"shot {shots} patches, unshot {min(now / kept, 1.0):.2%}"
+                     + _eta(t_start, frac))
+    receives = _receiving(h, gathered)
+    unshot_abs = np.einsum("e,ek,ekc->c", h.element_area, w, np.abs(corner_unshot))
+    return ctx.finish(L, gathered, power[receives].sum(axis=0), power.sum(axis=0), unshot_abs,
+                      absorbed,
+                      escaped, settings, solver="PROGRESSIVE", shots=shots, steps=steps)
 
-    # Cohen's ambient term for what is left: ΣΔΦ / ΣA / (1 − ρ̄) over the surfaces light reached.
-    ambient = np.zeros(3)
-    if settings.ambient and total0 > 0:
-        active = gathered[ev].any(axis=1)
-        area = h.element_area[active].sum()
-        if area > 0:
-            albedo = h.patch_rho[h.element_patch[active]] + h.receiver_tau[ev[active, 0]]
-            rho_bar = (h.element_area[active, None] * albedo).sum(0) / area
-            ambient = power.sum(axis=0) / area / np.maximum(1 - rho_bar, 1e-3)
-            # Ambient light arrives on both sides alike: reflected and transmitted.
-            L = L + np.where(gathered[:, None], (h.receiver_rho + h.receiver_tau) * ambient[None, :], 0.0)
-    remaining = float((power @ LUMINANCE).sum())
-    if settings.strict:
-        assert np.isfinite(L).all() and (L >= 0).all()
-    if rows.pool is not None:
-        rows.pool.shutdown(wait=False)
-    kept = total0 - escaped
-    return Solution(receiver_radiance=L, unshot_fraction=remaining / kept if kept > 0 else 0.0,
-                    escaped_fraction=escaped / total0 if total0 > 0 else 0.0, ambient=ambient,
-                    shots=shots, steps=steps, rows_computed=rows.computed,
-                    seconds_form_factors=rows.seconds, gathered=gathered,
-                    rays_skipped=rows.rays_skipped)
+
+def _gathering(ctx, settings, jacobi, progress, should_cancel):
+    """Full-matrix gathering: Gauss-Seidel (or Jacobi) sweeps of L = L₀ + S(K L).
+
+    K (R, R) maps exitant radiance at the receivers (the shooters' element corners) to incident
+    radiance at every receiver; S reflects and transmits (per band: the bands share K). Built once
+    from every patch's form-factor row — the same rows the progressive solver shoots with.
+    Gauss-Seidel updates blocks of receivers (both sides together, for transmission) in place.
+    """
+    h, rows, R, ev, w = ctx.h, ctx.rows, ctx.R, ctx.ev, ctx.w
+    report = progress or (lambda f, m: None)
+    t_start = time.perf_counter()
+    K = np.zeros((R, R))
+    flat = K.reshape(-1)
+    near_rows = []
+    patches = np.arange(h.n_patches)
+    batch = max(2, settings.shots_per_step * 4)
+
+    def add(idx, elem, coef, sign=1.0):
+        for k in range(4):
+            m = coef[:, k] != 0
+            np.add.at(flat, idx[m] * R + ev[elem[m], k], sign * coef[m, k])
+
+    for a in range(0, len(patches), batch):
+        if should_cancel is not None and should_cancel():
+            raise BakeCancelled("Bake cancelled; nothing was written")
+        got = rows.full_rows(patches[a:a + batch])
+        add(*_entries(got, w, None, ev))
+        near = [g for g in got if len(g[3])]
+        if near:
+            e = np.zeros(0, np.int32)
+            f = np.zeros(0, np.float32)
+            near_rows += [(e, e, f, g[3], g[4], g[5]) for g in near]
+        frac = 0.5 * min(1.0, (a + batch) / len(patches))
+        report(frac, f"form factors: {min(a + batch, len(patches))} of {len(patches)} patches"
+               + _eta(t_start, frac))
+    # Which receivers light reaches (the fixed point of "gathers from a reached corner"), then
+    # near entries re-weighted over reached corners as the shooting solver does.
+    reached = ctx.lit | (h.receiver_emission.max(axis=1) > 0)
+    for _ in range(64):
+        got_light = K @ reached.astype(np.float64)
+        grow = _scatter(h, np.repeat(got_light[:, None], 3, axis=1), ctx.twin).max(axis=1) > 0
+        new = reached | grow
+        if (new == reached).all():
+            break
+        reached = new
+    # Receivers that gather light (the ambient term's surfaces; not a wall's outer side).
+    got_light = K @ reached.astype(np.float64)
+    gathers = ctx.lit | (_scatter(h, np.repeat(got_light[:, None], 3, axis=1), ctx.twin)
+                         .max(axis=1) > 0)
+    if near_rows:
+        idx, elem, raw = _entries(near_rows, w, None, ev)
+        _, _, live = _entries(near_rows, w, reached, ev)
+        add(idx, elem, live - raw)
+
+    L0 = ctx.L0
+    L = L0.copy()
+    R0 = R // 2
+    block = 256
+    rho, tau = h.receiver_rho, h.receiver_tau
+    max_sweeps = max(1, settings.max_shots // max(h.n_patches, 1))
+    sweeps = 0
+    t_solve = time.perf_counter()
+
+    def residual(L):
+        KL = K @ L
+        return KL, L0 + _scatter(h, KL, ctx.twin) - L
+
+    KL, res = residual(L)
+    while True:
+        unshot_abs = ctx.rw @ np.abs(res)
+        landed = ctx.rw @ KL
+        escaped = float((ctx.rw @ L - landed) @ LUMINANCE)
+        kept = ctx.emitted - escaped
+        left = float(unshot_abs @ LUMINANCE)
+        if ctx.emitted <= 0 or left <= settings.unshot_threshold * kept:
+            break
+        if should_cancel is not None and should_cancel():
+            raise BakeCancelled("Bake cancelled; nothing was written")
+        if sweeps >= max_sweeps or time.perf_counter() - t_start > settings.max_seconds:
+            break
+        if jacobi:
+            L = L + res
+        else:
+            for a in range(0, R0, block):
+                b = min(a + block, R0)
+                inc0 = K[a:b] @ L
+                inc1 = K[R0 + a:R0 + b] @ L
+                L[a:b] = L0[a:b] + rho[a:b] * inc0 + tau[R0 + a:R0 + b] * inc1
+                L[R0 + a:R0 + b] = L0[R0 + a:R0 + b] + rho[R0 + a:R0 + b] * inc1 + tau[a:b] * inc0
+        sweeps += 1
+        KL, res = residual(L)
+        if settings.overshoot:
+            # The ambient estimate as a coarse correction: what the residual would still add,
+            # spread evenly over the surfaces light reaches (exact in a furnace; removes the
+            # slowly converging smooth part in bright rooms).
+            amb, _, _ = ctx.ambient(gathers, ctx.rw[gathers] @ res[gathers])
+            corr = np.where(gathers[:, None], ctx.albedo * np.maximum(amb, 0.0)[None, :], 0.0)
+            KL, res_c = residual(L + corr)
+            if (ctx.rw @ np.abs(res_c)) @ LUMINANCE < (ctx.rw @ np.abs(res)) @ LUMINANCE:
+                L, res = L + corr, res_c
+            else:
+                KL = K @ L
+        frac = 0.5 + 0.5 * _progress_fraction(left, max(kept, 1e-300), settings.unshot_threshold)
+        report(frac, f"sweep {sweeps}, unshot {min(left / max(kept, 1e-300), 1.0):.2%}"
+               + _eta(t_solve, (frac - 0.5) * 2))
+    absorbed = float((ctx.rw @ (KL * (1 - ctx.albedo))) @ LUMINANCE)
+    return ctx.finish(L, gathers, ctx.rw[gathers] @ res[gathers], ctx.rw @ res, unshot_abs,
+                      absorbed, escaped, settings,
+                      solver="JACOBI" if jacobi else "GAUSS_SEIDEL", shots=0, steps=sweeps)
 
 
 def gather(h, radiance, receivers, direct_irradiance, caster, settings, ambient=None,

@@ -30,6 +30,13 @@ class Tolerances:
     contour_epsilon: float = 1e-12
     #: Strict mode: fractional slack allowed on invariants (row sums ≤ 1 + eps, non-negativity).
     invariant_slack: float = 1e-6
+    #: Strict mode: a shot may land up to this fraction more power than it sent. Why: receivers
+    #: are points (element corners) weighted by the element area around them, so the landed power
+    #: Σ_r weight_r · F_r→p only approximates A_p · F_p→scene; next to the shooter (a room's
+    #: corner) point values overestimate it (measured: up to 1.5 % in a 3 × 3 furnace box, 14 %
+    #: on the Cornell box's blocks). Over a whole room it averages out (the closed furnace box
+    #: lands exactly what it shoots), which is why rows are not renormalised.
+    landed_slack: float = 0.25
 
 
 TOLERANCES = Tolerances()

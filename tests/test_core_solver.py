@@ -114,8 +114,10 @@ def test_furnace_with_every_form_factor_method(method, rtol):
     # hold every corner within 0.5 %. The hemicube conserves the power (its delta form factors
     # sum to 1) but one hemicube per patch misjudges receivers next to the patch — the box's
     # corners come out up to 21 % low at resolution 32 (measured), its known near-field failing.
+    # Plain shooting: the monotone invariants are only asserted without overshooting.
     result = bake_scene(furnace(0.8), BakeSettings(strict=True, form_factor_method=method,
-                                                   hemicube_resolution=32))
+                                                   hemicube_resolution=32, solver="PROGRESSIVE",
+                                                   overshoot=False))
     corners = result.corner_radiance[result.scene.geometry.faces >= 0]
     assert np.allclose(corners, 5.0, rtol=rtol), (corners.min(), corners.max())
     h = result.hierarchy

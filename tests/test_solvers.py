@@ -1,0 +1,176 @@
+"""The solvers: furnace accuracy, overshooting, Gauss-Seidel against shooting, convergence
+you can trust (error estimate, energy balance, limits, progress)."""
+import numpy as np
+import pytest
+
+from radiosity_baker.core import BakeSettings, bake_scene
+from radiosity_baker.core import demo_scenes as ds
+from radiosity_baker.core.solver import LUMINANCE
+
+
+def furnace(rho, le=1.0, resolution=3):
+    return ds.to_scene(ds.closed_box(resolution=resolution), {"Box": ((rho,) * 3, (le,) * 3)})
+
+
+def bright_room(rho=0.9, resolution=2):
+    return ds.to_scene(*ds.bright_room(rho, resolution))
+
+
+def inner_corners(result):
+    return result.corner_radiance[result.scene.geometry.faces >= 0]
+
+
+def rel_rmse(a, b):
+    la, lb = a @ LUMINANCE, b @ LUMINANCE
+    return float(np.sqrt(np.mean((la - lb) ** 2)) / np.mean(lb))
+
+
+@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL"])
+@pytest.mark.parametrize("rho", [0.5, 0.9, 0.99])
+def test_furnace_within_a_thousandth(solver, rho):
+    # White furnace (reference-data.md): every corner of a closed box of uniform Le = 1 and ρ
+    # shows Le / (1 − ρ); the issue asks 0.1 %. Overshooting is on (the default).
+    r = bake_scene(furnace(rho), BakeSettings(solver=solver, unshot_threshold=2e-4))
+    assert r.report.solver == solver
+    assert np.abs(inner_corners(r) * (1 - rho) - 1).max() < 1e-3
+    assert r.report.energy["balance_error"] < 1e-3
+
+
+def test_furnace_at_0999_converges_within_bounded_shots():
+    # ρ = 0.999: the answer is 1000 Le, built over thousands of bounces. Overshooting reaches it
+    # within 1 % in at most 12 shots per patch, with the ambient term off (so the ambient term is
+    # not what makes the value right); plain shooting has not got there after the same shots.
+    scene = furnace(0.999)
+    r = bake_scene(scene, BakeSettings(solver="PROGRESSIVE", ambient=False))
+    patches = r.hierarchy.n_patches
+    assert r.report.unshot_fraction <= 0.01
+    assert r.report.shots <= 12 * patches
+    assert np.abs(inner_corners(r) / 1000.0 - 1).max() < 0.01
+    plain = bake_scene(scene, BakeSettings(solver="PROGRESSIVE", ambient=False, overshoot=False,
+                                           max_shots=r.report.shots))
+    assert plain.report.unshot_fraction > 0.5
+    assert inner_corners(plain).min() < 600.0
+    # The gathering solver gets there too (its ambient coarse correction), in a few sweeps.
+    gs = bake_scene(scene, BakeSettings(solver="GAUSS_SEIDEL", ambient=False))
+    assert gs.report.iterations <= 10
+    assert np.abs(inner_corners(gs) / 1000.0 - 1).max() < 0.01
+
+
+def test_overshooting_halves_the_shots_in_a_bright_room():
+    # A closed room of reflectance 0.9 lit by a small lamp (not a furnace: the light is far from
+    # uniform). Shots to 1 % unshot with and without overshooting; the issue asks ≥ 2×.
+    scene = bright_room(0.9)
+    plain = bake_scene(scene, BakeSettings(solver="PROGRESSIVE", overshoot=False))
+    over = bake_scene(scene, BakeSettings(solver="PROGRESSIVE", overshoot=True))
+    assert plain.report.unshot_fraction <= 0.01 and over.report.unshot_fraction <= 0.01
+    assert plain.report.shots >= 2 * over.report.shots, (plain.report.shots, over.report.shots)
+    # …and the answer is the same one.
+    assert rel_rmse(inner_corners(over), inner_corners(plain)) < 0.01
+
+
+def test_gauss_seidel_jacobi_and_progressive_agree():
+    # The same small scene (a room with two blocks and a lamp) solved by gathering with the full
+    # matrix and by shooting: within 0.5 % (luminance RMSE over every corner).
+    scene = ds.to_scene(*ds.shadow_room(2, 2))
+    tight = dict(unshot_threshold=1e-3)
+    results = {s: bake_scene(scene, BakeSettings(solver=s, **tight))
+               for s in ("PROGRESSIVE", "GAUSS_SEIDEL", "JACOBI")}
+    ref = inner_corners(results["PROGRESSIVE"])
+    for s in ("GAUSS_SEIDEL", "JACOBI"):
+        assert results[s].report.solver == s
+        assert rel_rmse(inner_corners(results[s]), ref) < 0.005, s
+    plain = bake_scene(scene, BakeSettings(solver="PROGRESSIVE", overshoot=False, **tight))
+    assert rel_rmse(inner_corners(plain), ref) < 0.005
+
+
+def test_auto_picks_gauss_seidel_only_where_the_matrix_fits():
+    scene = ds.to_scene(*ds.shadow_room(2, 2))
+    small = bake_scene(scene, BakeSettings(unshot_threshold=0.05))
+    assert small.report.solver == "GAUSS_SEIDEL"
+    tiny_budget = bake_scene(scene, BakeSettings(unshot_threshold=0.05, matrix_budget_mb=0.01))
+    assert tiny_budget.report.solver == "PROGRESSIVE"
+
+
+def open_box(rho):
+    """A unit cube without its top; only the bottom emits (Le = 1, both sides, as Cycles)."""
+    specs = [s for s in ds.closed_box(resolution=4) if s.name != "Top"]
+    specs = [ds.MeshSpec(s.name, s.vertices, s.faces, "Emit" if s.name == "Bottom" else "Wall")
+             for s in specs]
+    return ds.to_scene(specs, {"Wall": ((rho,) * 3, (0.0,) * 3), "Emit": ((0.0,) * 3, (1.0,) * 3)})
+
+
+@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL", "JACOBI"])
+def test_open_box_escape_matches_the_closed_form(solver):
+    # Black walls: the light that escapes is the bottom's outer side (half the emission) plus
+    # what its inner side sends straight through the open top: F(square → parallel square at
+    # its side's distance) = 0.19982 (Howell C-11). Escaped = 0.5 + 0.5 × 0.19982.
+    r = bake_scene(open_box(0.0), BakeSettings(solver=solver))
+    assert r.report.escaped_fraction == pytest.approx(0.5 + 0.5 * 0.19982, abs=0.01)
+    e = r.report.energy
+    assert e["balance_error"] < 1e-3
+    assert e["emitted_w"] == pytest.approx(np.pi * 2 * 1.0 * 1.0, rel=1e-6)   # 2 sides × 1 m²
+
+
+@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL"])
+def test_energy_balance_closes_in_an_open_bright_box(solver):
+    # Emitted = absorbed + escaped + still unshot, within 1e-3 of the emitted power; a brighter
+    # box absorbs less and lets more out.
+    dull = bake_scene(open_box(0.3), BakeSettings(solver=solver)).report
+    bright = bake_scene(open_box(0.9), BakeSettings(solver=solver)).report
+    for rep in (dull, bright):
+        e = rep.energy
+        assert e["balance_error"] < 1e-3
+        assert abs(e["emitted_w"] - e["absorbed_w"] - e["escaped_w"] - e["unshot_w"]) \
+            < 1e-3 * e["emitted_w"]
+        assert e["absorbed_w"] > 0 and e["escaped_w"] > 0
+    assert bright.escaped_fraction > dull.escaped_fraction
+
+
+@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL"])
+def test_error_estimate_bounds_the_error_of_an_early_stop(solver):
+    # Stopped early (5 % unshot) the bake's error against a tightly converged one stays under
+    # the error estimate it reports; the tight one reports a far smaller estimate.
+    scene = bright_room(0.8)
+    loose = bake_scene(scene, BakeSettings(solver=solver, unshot_threshold=0.05))
+    tight = bake_scene(scene, BakeSettings(solver=solver, unshot_threshold=1e-4))
+    err = rel_rmse(inner_corners(loose), inner_corners(tight))
+    assert err <= loose.report.error_estimate, (err, loose.report.error_estimate)
+    assert tight.report.error_estimate < 0.1 * loose.report.error_estimate
+
+
+@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL"])
+def test_shot_and_time_limits_stop_cleanly_with_a_warning(solver):
+    scene = bright_room(0.95)
+    r = bake_scene(scene, BakeSettings(solver=solver, max_shots=40, unshot_threshold=1e-4))
+    assert np.isfinite(r.corner_radiance).all() and (r.corner_radiance >= 0).all()
+    assert r.report.unshot_fraction > 1e-4
+    assert any("limit" in w for w in r.report.warnings)
+    t = bake_scene(scene, BakeSettings(solver=solver, max_seconds=1e-3, unshot_threshold=1e-4))
+    assert np.isfinite(t.corner_radiance).all()
+    assert any("limit" in w for w in t.report.warnings)
+
+
+@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL"])
+def test_progress_is_a_rising_fraction_with_an_eta(solver):
+    seen = []
+    r = bake_scene(bright_room(0.9), BakeSettings(solver=solver, unshot_threshold=1e-3),
+                   progress=lambda f, m: seen.append((f, m)))
+    fractions = [f for f, _ in seen]
+    assert all(0.0 <= f <= 1.0 for f in fractions) and fractions[-1] == 1.0
+    assert all(b >= a - 1e-9 for a, b in zip(fractions, fractions[1:])), fractions
+    assert any("unshot" in m for _, m in seen)
+    assert any("s left" in m for _, m in seen) or r.report.total_seconds < 1.0
+
+
+def test_report_carries_the_convergence_figures():
+    rep = bake_scene(bright_room(0.8), BakeSettings(solver="PROGRESSIVE")).report
+    d = rep.as_dict()
+    for key in ("unshot_fraction", "error_estimate", "energy", "shots", "iterations", "solver",
+                "seconds", "escaped_fraction"):
+        assert key in d, key
+    assert d["shots"] > 0 and d["iterations"] > 0
+    assert set(d["energy"]) == {"emitted_w", "absorbed_w", "escaped_w", "unshot_w",
+                                "balance_error"}
+    for stage in ("hierarchy", "embree", "direct", "form_factors", "solve", "output"):
+        assert stage in d["seconds"]
+    assert 0 < d["error_estimate"] < 0.05
