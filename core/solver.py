@@ -1,17 +1,29 @@
-"""Progressive refinement shooting (Cohen, Chen, Wallace, Greenberg 1988).
+"""The radiosity solvers and the form-factor rows they share.
 
 Form factors (``settings.form_factor_method``): ``HYBRID`` as below; ``HEMICUBE`` — a hemicube of
 rays at each shooter's centroid; ``MONTE_CARLO`` — stratified point-to-area sampling of the
-shooter. All three produce the same rows, so the rest of the solver does not know which ran.
+shooter. All three produce the same rows, so the solvers do not know which ran.
 
-Patches shoot their unshot radiance; element vertices (receivers) gather it through the analytic
-point-to-polygon form factor times a visibility fraction from shadow rays to stratified points on
-the patch (Wallace, Elmquist, Haines 1989; Baum, Rushmeier, Winget 1989). Everything is radiance
-(W m⁻² sr⁻¹): a receiver of reflectance ρ gains ``ρ · ΔL_patch · F`` from a patch shooting ``ΔL``.
-The three RGB bands share every form factor and every ray.
+A patch's row says what every receiver (element vertex) gathers from the patch's elements: the
+analytic point-to-polygon form factor times a visibility fraction from shadow rays to stratified
+points on the patch (Wallace, Elmquist, Haines 1989; Baum, Rushmeier, Winget 1989), spread over
+the elements by their share (substructuring, Cohen et al. 1986: cost follows the patches, the
+answer the elements). Everything is radiance (W m⁻² sr⁻¹): a receiver of reflectance ρ gains
+``ρ · ΔL · F`` from a shooter of radiance ``ΔL``. The three RGB bands share every form factor and
+every ray. Values are float64 throughout; only ray coordinates become float32, in raycast.py.
 
-A patch's form-factor row (its receivers and values) is cached, within a memory budget, so a patch
-that is shot again costs no rays.
+Solvers (``settings.solver``, see :func:`choose_solver`):
+
+* ``PROGRESSIVE`` — progressive refinement shooting (Cohen, Chen, Wallace, Greenberg 1988) of the
+  brightest patches, several per Embree batch, with overshooting (Feda & Purgathofer 1992) and
+  Cohen's ambient term. Rows are cached within a memory budget, so a patch shot again costs no
+  rays.
+* ``GAUSS_SEIDEL`` / ``JACOBI`` — gathering with the full receiver × receiver matrix built from the
+  same rows (the source paper's first solver), with the ambient estimate as a coarse correction.
+
+Both stop when the unshot power (for gathering: the residual, which is the same thing) falls
+below ``settings.unshot_threshold`` of the power that stays in the scene, or at the shot and time
+limits, and report an error estimate and the energy balance.
 """
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -371,7 +383,7 @@ class _Rows:
         for p in np.asarray(shooters, np.int64):
             a, b = starts[p], starts[p + 1]
             fresh[int(p)] = (recv[a:b].astype(np.int32), elem[a:b].astype(np.int32),
-                             val[a:b].astype(np.float32), empty, empty, np.zeros(0, np.float32))
+                             val[a:b].astype(np.float64), empty, empty, np.zeros(0, np.float64))
         return fresh
 
     def _near_field(self, shooters, n_s, r_idx, s_loc, rng):
@@ -525,8 +537,8 @@ class _Rows:
             ee = np.tile(mine, len(recv))
             vv = (f_rp[recv][:, None] * share[None, :]).ravel()
             empty = np.zeros(0, np.int32)
-            fresh[int(p)] = (rr.astype(np.int32), ee.astype(np.int32), vv.astype(np.float32),
-                             empty, empty, np.zeros(0, np.float32))
+            fresh[int(p)] = (rr.astype(np.int32), ee.astype(np.int32), vv.astype(np.float64),
+                             empty, empty, np.zeros(0, np.float64))
         return fresh
 
     def _compute_analytic(self, shooters, rng, receivers=None):
@@ -609,8 +621,8 @@ class _Rows:
             # (far receivers, far elements, far values, near receivers, near elements,
             #  near corner coefficients (n, 4))
             row = (f_recv[a:b].astype(np.int32), f_elem[a:b].astype(np.int32),
-                   f_val[a:b].astype(np.float32), n_recv[c:d].astype(np.int32),
-                   n_elem[c:d].astype(np.int32), n_val[c:d].astype(np.float32))
+                   f_val[a:b].astype(np.float64), n_recv[c:d].astype(np.int32),
+                   n_elem[c:d].astype(np.int32), n_val[c:d].astype(np.float64))
             fresh[int(p)] = row
         return fresh
 
@@ -985,7 +997,7 @@ def _gathering(ctx, settings, jacobi, progress, should_cancel):
         near = [g for g in got if len(g[3])]
         if near:
             e = np.zeros(0, np.int32)
-            f = np.zeros(0, np.float32)
+            f = np.zeros(0, np.float64)
             near_rows += [(e, e, f, g[3], g[4], g[5]) for g in near]
         frac = 0.5 * min(1.0, (a + batch) / len(patches))
         report(frac, f"form factors: {min(a + batch, len(patches))} of {len(patches)} patches"
