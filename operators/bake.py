@@ -48,15 +48,23 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         try:
             settings = core_settings(values)
             wm = context.window_manager
+            workspace = context.workspace
+
+            def progress(fraction, message):
+                wm.progress_update(int(100 * fraction))
+                if workspace is not None:   # the status bar: "Radiosity 42 %: shot …, about 8 s left"
+                    workspace.status_text_set(f"Radiosity {fraction:.0%}: {message}")
+
             wm.progress_begin(0, 100)
             try:
                 report = api.bake(
                     context.scene, settings=settings, selected_only=values["selected_only"],
                     output=values["output"], attribute_name=values["attribute_name"],
-                    material_hookup=values["material_hookup"],
-                    progress=lambda f, m: wm.progress_update(int(100 * f)))
+                    material_hookup=values["material_hookup"], progress=progress)
             finally:
                 wm.progress_end()
+                if workspace is not None:
+                    workspace.status_text_set(None)
         except RadiosityError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
