@@ -98,6 +98,18 @@ class BakeResult:
     corner_radiance: np.ndarray
     face_side: np.ndarray
     report: BakeReport
+    #: (F,) int64 — the hierarchy's face for each face of :attr:`scene` (they differ where faces
+    #: coincide: only the first of each set takes part in the light transport), and (F,) bool —
+    #: whether the face is that one's flipped twin. None: the identity.
+    face_map: Optional[np.ndarray] = None
+    face_flip: Optional[np.ndarray] = None
+
+    def hierarchy_face(self, face):
+        """(hierarchy face (k,), flipped (k,)) for faces of :attr:`scene`."""
+        face = np.asarray(face, np.int64)
+        if self.face_map is None:
+            return face, np.zeros(len(face), bool)
+        return self.face_map[face], self.face_flip[face]
 
     def radiance_at(self, face, points):
         """Exitant radiance (k, 3) of the shown side at world ``points`` (k, 3) lying on faces
@@ -106,12 +118,17 @@ class BakeResult:
         """
         h = self.hierarchy
         face = np.asarray(face, np.int64)
-        elem, wts = h.locate(face, h.grid.world_to_lattice(face, np.asarray(points, np.float64)))
         side = self.face_side[face].astype(np.int64)
+        face, flip = self.hierarchy_face(face)
+        side = side ^ flip.astype(np.int64)
+        elem, wts = h.locate(face, h.grid.world_to_lattice(face, np.asarray(points, np.float64)))
         e = np.maximum(elem, 0) + side * (h.n_elements // 2)
         vals = np.einsum("kc,kcj->kj", wts, self.solution.receiver_radiance[h.element_vertices[e]])
         return np.where((elem >= 0)[:, None], vals, 0.0)
 
+
+#: Warn when more than this share of the emitted power is lost to discretisation.
+_LOSS_WARNING = 0.05
 
 #: AUTO shows the back side of a face whose front side gets less than this fraction of its light.
 _AUTO_FLIP_RATIO = 0.01
@@ -135,6 +152,67 @@ def _choose_sides(h, radiance, mode):
     chosen = np.take_along_axis(cr, side[:, None, None].astype(np.int64).repeat(4, 1), axis=2)[..., 0]
     corner = np.where(valid[..., None], radiance[np.maximum(chosen, 0)], 0.0)
     return corner, side
+
+
+#: Warn about objects whose faces are smaller than this many ray offsets.
+_OFFSET_WARNING = 10.0
+
+
+def _small_next_to_the_offset(scene, tol):
+    """Warnings for objects too small for the scene's ray offset (a 10 km emitter over a 1 m
+    room): rays start ``tol.ray_offset`` × the diagonal off their surfaces, so shadows of things
+    closer than that to a surface are lost."""
+    offset = tol.ray_offset * scene.diagonal
+    geo = scene.geometry
+    _, area = geo.face_normals_and_areas()
+    size = np.sqrt(area)
+    small = np.bincount(geo.face_object, size < _OFFSET_WARNING * offset,
+                        minlength=len(geo.object_names))
+    total = np.bincount(geo.face_object, minlength=len(geo.object_names))
+    names = [geo.object_names[i] for i in np.flatnonzero((small > 0) & (small * 2 >= total))]
+    if not names:
+        return []
+    listing = ", ".join(f"'{n}'" for n in names[:5]) + (" …" if len(names) > 5 else "")
+    return [f"{listing}: faces smaller than {_OFFSET_WARNING:.0f} × the ray offset "
+            f"({offset:.3g} m, from the scene's {scene.diagonal:.3g} m size): shadows and contact "
+            "light within that distance of a surface are lost; bake large and small parts "
+            "separately"]
+
+
+def coincident_faces(geo, diagonal, tol=TOLERANCES):
+    """Faces whose corners coincide with an earlier face's (the same floor modelled twice).
+
+    Two copies of one surface would each reflect the light the other receives — a room would
+    get the floor's light twice — so only the first takes part; the others show its result.
+
+    Returns
+    -------
+    dup : (d,) int64 — the later faces
+    orig : (d,) int64 — the first face of each
+    corner : (d, 4) int64 — for each corner of a dup, the orig's corner at the same place
+    flipped : (d,) bool — the dup's normal points the other way
+    """
+    F = geo.n_faces
+    if F < 2:
+        return (np.zeros(0, np.int64),) * 2 + (np.zeros((0, 4), np.int64), np.zeros(0, bool))
+    c = geo.corners()
+    nv = np.where(geo.faces[:, 3] >= 0, 4, 3)
+    q = np.round(c / (tol.coincident_corner * diagonal)).astype(np.int64)
+    q = np.where((np.arange(4)[None, :] < nv[:, None])[..., None], q, np.iinfo(np.int64).max)
+    # Each face's corners sorted lexicographically → a key independent of order and winding.
+    point = np.ascontiguousarray(q).view([("x", np.int64), ("y", np.int64), ("z", np.int64)])
+    keys = np.sort(point.reshape(F, 4), axis=1).view(np.int64).reshape(F, 12)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.ravel()
+    dup = np.flatnonzero(first[inverse] != np.arange(F))
+    orig = first[inverse[dup]]
+    corner = np.zeros((len(dup), 4), np.int64)
+    for k in range(4):
+        same = (q[orig] == q[dup][:, k:k + 1]).all(axis=2)        # (d, 4)
+        corner[:, k] = np.argmax(same, axis=1)
+    n, _ = geo.face_normals_and_areas()
+    flipped = np.einsum("ij,ij->i", n[dup], n[orig]) < 0
+    return dup, orig, corner, flipped
 
 
 def _direct(scene, h, caster, settings, tol, receivers=None, salt=1):
@@ -201,7 +279,8 @@ def _energy_dict(energy):
     if energy is None:
         return {}
     return {"emitted_w": energy.emitted, "absorbed_w": energy.absorbed,
-            "escaped_w": energy.escaped, "unshot_w": energy.unshot, "balance_error": energy.error}
+            "escaped_w": energy.escaped, "discretization_w": energy.discretization,
+            "unshot_w": energy.unshot, "balance_error": energy.error}
 
 
 def auto_sizes(scene: Scene, settings: BakeSettings):
@@ -247,6 +326,20 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     t = time.perf_counter()
     scene, more = validate(scene, settings.skip_degenerate, tol)
     warnings += more
+    full = scene
+    dup, orig, dup_corner, dup_flip = coincident_faces(scene.geometry, scene.diagonal, tol)
+    if len(dup):
+        geo = scene.geometry
+        names = geo.object_names
+        pairs = sorted({(names[geo.face_object[a]], names[geo.face_object[b]])
+                        for a, b in zip(dup, orig)})
+        listing = ", ".join(f"'{a}' on '{b}'" if a != b else f"'{a}' on itself" for a, b in pairs)
+        warnings.append(f"{len(dup)} face(s) coincide with other faces ({listing}): only one copy "
+                        "of each takes part in the lighting, the others show its result")
+        keep = np.ones(geo.n_faces, bool)
+        keep[dup] = False
+        scene = Scene(geo.subset(keep), scene.materials, scene.lights, scene.warnings)
+    warnings += _small_next_to_the_offset(scene, tol)
     element_size, patch_size = auto_sizes(scene, settings)
     h = build_hierarchy(scene, element_size, patch_size, tol, depth=settings.max_depth)
     seconds["hierarchy"] = time.perf_counter() - t
@@ -328,6 +421,12 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
         # A bookkeeping failure, not bad input: power appeared or vanished in the solve.
         raise FloatingPointError(f"Energy balance off by {sol.energy.error:.2e} of the emitted "
                                  "power; nothing was written")
+    if sol.energy is not None and sol.energy.emitted > 0 and \
+            sol.energy.discretization > _LOSS_WARNING * sol.energy.emitted:
+        warnings.append(f"{sol.energy.discretization / sol.energy.emitted:.0%} of the emitted light "
+                        "fell between receivers (a bright spot on coarse elements, usually next to "
+                        "a lamp) and is missing from the result: use a smaller Element Size or a "
+                        "greater Subdivision Depth")
     if sol.unshot_fraction > settings.unshot_threshold:
         warnings.append(f"Stopped at the shot/time limit with {sol.unshot_fraction:.1%} of the power "
                         f"unshot (target {settings.unshot_threshold:.1%})")
@@ -336,6 +435,27 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     seconds["output"] = time.perf_counter() - t
     if not np.isfinite(corner).all():  # never write NaN: this is a bug, not bad input
         raise FloatingPointError("Non-finite radiance computed; nothing was written")
+    face_map = face_flip = None
+    if len(dup):
+        # Coincident faces show the result of the face that took part (its other side where
+        # they face opposite ways).
+        keep = np.ones(full.geometry.n_faces, bool)
+        keep[dup] = False
+        face_map = np.cumsum(keep) - 1
+        face_map[dup] = face_map[orig]
+        face_flip = np.zeros(full.geometry.n_faces, bool)
+        face_flip[dup] = dup_flip
+        full_corner = np.zeros((full.geometry.n_faces, 4, 3))
+        full_corner[keep] = corner
+        full_side = np.zeros(full.geometry.n_faces, np.int8)
+        full_side[keep] = side
+        o = face_map[dup]
+        shown = side[o] if settings.side_output == "AUTO" else dup_flip.astype(np.int8)
+        recv = h.corner_receiver[o[:, None], dup_corner, shown.astype(np.int64)[:, None]]   # (d, 4)
+        valid = full.geometry.faces[dup] >= 0
+        full_corner[dup] = np.where(valid[..., None], sol.receiver_radiance[np.maximum(recv, 0)], 0.0)
+        full_side[dup] = shown ^ dup_flip
+        corner, side, scene = full_corner, full_side, full
     rep = BakeReport(seconds=seconds, patches=h.n_patches, elements=h.n_elements,
                      receivers=h.n_receivers, shots=sol.shots, rays=rays,
                      unshot_fraction=sol.unshot_fraction, element_size=element_size,
@@ -346,4 +466,4 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
                      energy=_energy_dict(sol.energy))
     log.info("bake: %s", rep.summary())
     report(1.0, "done")
-    return BakeResult(scene, h, sol, corner, side, rep)
+    return BakeResult(scene, h, sol, corner, side, rep, face_map, face_flip)

@@ -11,6 +11,15 @@ import numpy as np
 from .errors import InvalidGeometryError, NoLightError
 from .tolerances import TOLERANCES, Tolerances
 
+#: Coordinates beyond this magnitude (scene units) are refused like NaN and inf. Why: Blender
+#: clamps an infinite location, scale or vertex coordinate to FLT_MAX (3.4e38) instead of storing
+#: inf, and Embree works in float32, where squared distances overflow beyond ~1.8e19.
+MAX_COORDINATE = 1e18
+#: float32 unit roundoff. Why: Blender stores vertex coordinates in float32, so a face whose
+#: corners are collinear is stored a few roundoffs (relative to its distance from the scene's
+#: centre) away from collinear and passes an area test; narrower than 8 of them it is degenerate.
+_FLOAT32_ROUNDOFF = 2.0 ** -24
+
 # Light kinds and area shapes (codes in :class:`Lights`).
 POINT, SPOT, SUN, AREA = 0, 1, 2, 3
 LIGHT_KIND_NAMES = ("POINT", "SPOT", "SUN", "AREA")
@@ -235,8 +244,9 @@ def validate(scene: Scene, skip_degenerate: bool = False, tol: Tolerances = TOLE
     if geo.n_faces == 0:
         raise InvalidGeometryError("Nothing to bake: no visible, render-enabled mesh object with faces")
 
-    # NaN / inf positions, named per object.
-    corner_ok = np.isfinite(geo.corners()).all(axis=(1, 2))
+    # NaN / inf positions (or Blender's FLT_MAX stand-in for inf), named per object.
+    with np.errstate(invalid="ignore"):
+        corner_ok = (np.abs(geo.corners()) <= MAX_COORDINATE).all(axis=(1, 2))
     if not corner_ok.all():
         bad = np.unique(geo.face_object[~corner_ok])
         raise InvalidGeometryError(
@@ -266,13 +276,31 @@ def validate(scene: Scene, skip_degenerate: bool = False, tol: Tolerances = TOLE
             f"Material(s) {', '.join(repr(b) for b in bad)} have reflectance + transmittance ≥ 1 "
             "in some colour band (they would scatter all the light they receive or more); lower "
             "their colours; nothing was baked")
-    if len(scene.lights) and not (np.isfinite(scene.lights.position).all()
-                                  and np.isfinite(scene.lights.power).all()):
-        raise InvalidGeometryError("A light has a NaN or infinite position or power")
+    if len(scene.lights):
+        L = scene.lights
+        with np.errstate(invalid="ignore"):
+            vectors = np.concatenate([L.position, L.direction, L.axis_u, L.axis_v], axis=1)
+            light_ok = ((np.abs(vectors) <= MAX_COORDINATE).all(axis=1)
+                        & np.isfinite(L.power).all(axis=1))
+        if not light_ok.all():
+            bad = [L.names[i] for i in np.flatnonzero(~light_ok)]
+            raise InvalidGeometryError(
+                f"Light(s) {', '.join(repr(b) for b in bad)} have a NaN or infinite location, "
+                "rotation, scale or power (check the object's transform); nothing was baked")
 
     diag = scene.diagonal
     _, area = geo.face_normals_and_areas()
     degenerate = area <= tol.min_face_area * diag * diag
+    # Faces narrower than float32 can resolve (collinear corners stored in float32): width is
+    # 2·area over the longest edge or diagonal, resolution is relative to the distance from the
+    # scene's centre (where the coordinates Embree sees are float32 too).
+    c = geo.corners()
+    used = geo.vertices[np.unique(geo.faces[geo.faces >= 0])]
+    centre = 0.5 * (used.min(axis=0) + used.max(axis=0))
+    span = np.max([np.linalg.norm(c[:, a] - c[:, b], axis=1)
+                   for a, b in ((0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3))], axis=0)
+    reach = np.maximum(np.linalg.norm(c - centre, axis=-1).max(axis=1), span)
+    degenerate |= 2.0 * area <= 8.0 * _FLOAT32_ROUNDOFF * reach * span
     if degenerate.any():
         per_obj = np.bincount(geo.face_object[degenerate], minlength=len(names))
         listing = ", ".join(f"'{names[i]}' ({per_obj[i]} face{'s' if per_obj[i] > 1 else ''})"

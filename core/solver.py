@@ -41,6 +41,10 @@ from .tolerances import TOLERANCES
 #: Rec. 709 luminance weights: how unshot RGB power is ranked and measured.
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 _PAIR_CHUNK = 1 << 16
+#: Most (pair, element) entries the far field expands at once (memory: ~100 bytes each).
+_EXPAND_CHUNK = 1 << 21
+#: Cosine-weighted rays per patch that measure how much of its light leaves the scene.
+_ESCAPE_RAYS = 32
 #: A pair is near-field when the receiver is closer to the patch centroid than this many patch
 #: sizes. Why: there the form factor is dominated by the part of the patch next to the receiver,
 #: so an area-uniform visibility fraction is wrong (a block's base sees the floor outside it).
@@ -169,6 +173,7 @@ class Solution:
     solver: str = "PROGRESSIVE"
     error_estimate: float = 0.0
     energy: "EnergyBalance" = None
+    escape_rays: int = 0
 
 
 class _Rows:
@@ -541,6 +546,41 @@ class _Rows:
                              empty, empty, np.zeros(0, np.float64))
         return fresh
 
+    def _far_field(self, shooters, n_s, r_idx, s_loc, f, k_full, far, rng):
+        """Far-field entries (pair, element, value) of the pairs ``far``, stratified by the
+        patch's elements: one ray per element first; pairs whose rays disagree (a shadow
+        boundary) get the shooter's full count on top. Each element then carries its share of
+        the occluded form factor, so it shoots its own radiance — a patch that runs under an
+        object does not shoot its lit part's light from under the object."""
+        h = self.h
+        pair, elem, counts = self._expand(shooters, s_loc[far])
+        hits, n_rays, seen_w, weight = self._trace_elements(n_s, r_idx[far], s_loc[far],
+                                                            pair, elem, 1, rng)
+        p_hits = np.bincount(pair, hits, minlength=len(far))
+        p_rays = np.bincount(pair, n_rays, minlength=len(far))
+        k_more = np.maximum(2, -(-k_full[s_loc[far]] // np.maximum(counts, 1)))
+        partial = (p_hits > 0) & (p_hits < p_rays) & (k_full[s_loc[far]] > counts)
+        if partial.any():
+            sel = np.flatnonzero(partial[pair])
+            for kk in np.unique(k_more[partial]):
+                sub = sel[k_more[pair[sel]] == kk]
+                mh, mn, msw, mw = self._trace_elements(n_s, r_idx[far], s_loc[far],
+                                                       pair[sub], elem[sub], kk, rng)
+                hits[sub] += mh
+                n_rays[sub] += mn
+                seen_w[sub] += msw
+                weight[sub] += mw
+        # Each element's part of the patch's kernel integral is its area × its rays' mean
+        # kernel (elements of one patch differ in size once subdivision has split some).
+        a_e = h.element_area[elem] / np.maximum(n_rays, 1)
+        seen_w, weight = seen_w * a_e, weight * a_e
+        W = np.bincount(pair, weight, minlength=len(far))
+        A_ = np.bincount(pair, h.element_area[elem], minlength=len(far))
+        share = np.where(W[pair] > 0, seen_w / np.where(W[pair] > 0, W[pair], 1.0),
+                         hits * a_e / np.maximum(A_[pair], 1e-300))
+        val = f[far][pair] * share
+        keep = val > 0
+        return far[pair[keep]], elem[keep], val[keep]
     def _compute_analytic(self, shooters, rng, receivers=None):
         h = self.h
         shooters = np.asarray(shooters, np.int64)
@@ -569,42 +609,26 @@ class _Rows:
                             poly[:, :3].mean(axis=1))
         dist = np.linalg.norm(self.r_point[r_idx] - centroid[s_loc], axis=1)
         near = dist < _NEAR * h.patch_size[shooters][s_loc]
-        # Far field, stratified by the patch's elements: one ray per element first; pairs whose
-        # rays disagree (a shadow boundary) get the shooter's full count on top. Each element then
-        # carries its share of the occluded form factor, so it shoots its own radiance — a patch
-        # that runs under an object does not shoot its lit part's light from under the object.
         far = np.flatnonzero(~near)
-        f_pair = f_elem = np.zeros(0, np.int64)
-        f_val = np.zeros(0)
-        if len(far):
-            pair, elem, counts = self._expand(shooters, s_loc[far])
-            hits, n_rays, seen_w, weight = self._trace_elements(n_s, r_idx[far], s_loc[far],
-                                                                pair, elem, 1, rng)
-            p_hits = np.bincount(pair, hits, minlength=len(far))
-            p_rays = np.bincount(pair, n_rays, minlength=len(far))
-            k_more = np.maximum(2, -(-k_full[s_loc[far]] // np.maximum(counts, 1)))
-            partial = (p_hits > 0) & (p_hits < p_rays) & (k_full[s_loc[far]] > counts)
-            if partial.any():
-                sel = np.flatnonzero(partial[pair])
-                for kk in np.unique(k_more[partial]):
-                    sub = sel[k_more[pair[sel]] == kk]
-                    mh, mn, msw, mw = self._trace_elements(n_s, r_idx[far], s_loc[far],
-                                                           pair[sub], elem[sub], kk, rng)
-                    hits[sub] += mh
-                    n_rays[sub] += mn
-                    seen_w[sub] += msw
-                    weight[sub] += mw
-            # Each element's part of the patch's kernel integral is its area × its rays' mean
-            # kernel (elements of one patch differ in size once subdivision has split some).
-            a_e = h.element_area[elem] / np.maximum(n_rays, 1)
-            seen_w, weight = seen_w * a_e, weight * a_e
-            W = np.bincount(pair, weight, minlength=len(far))
-            A_ = np.bincount(pair, h.element_area[elem], minlength=len(far))
-            share = np.where(W[pair] > 0, seen_w / np.where(W[pair] > 0, W[pair], 1.0),
-                             hits * a_e / np.maximum(A_[pair], 1e-300))
-            val = f[far][pair] * share
-            keep = val > 0
-            f_pair, f_elem, f_val = far[pair[keep]], elem[keep], val[keep]
+        # Far field (see _far_field), in chunks of pairs whose (pair, element) expansion stays within _EXPAND_CHUNK entries
+        # (large patches of many elements over many receivers would not fit in memory at once).
+        patches = shooters[s_loc[far]]
+        counts = self.patch_start[patches + 1] - self.patch_start[patches]
+        ends = np.cumsum(counts)
+        parts = []
+        start = 0
+        while start < len(far):
+            stop = int(np.searchsorted(ends, (ends[start - 1] if start else 0) + _EXPAND_CHUNK,
+                                       side="right"))
+            stop = max(stop, start + 1)
+            parts.append(self._far_field(shooters, n_s, r_idx, s_loc, f, k_full, far[start:stop],
+                                         rng))
+            start = stop
+        if parts:
+            f_pair, f_elem, f_val = (np.concatenate(x) for x in zip(*parts))
+        else:
+            f_pair = f_elem = np.zeros(0, np.int64)
+            f_val = np.zeros(0)
         near_idx = np.flatnonzero(near)
         n_pair, n_elem, n_val = self._near_field(shooters, n_s, r_idx[near_idx], s_loc[near_idx], rng)
         n_recv = r_idx[near_idx][n_pair]
@@ -701,23 +725,58 @@ class EnergyBalance:
     transmission) of Blender lights' irradiance (a lamp's light that hits nothing never enters).
     ``unshot`` is what was still unshot (or, for the gathering solvers, the residual) when the
     solve stopped; the ambient term shows it but it is neither absorbed nor escaped yet.
+    ``escaped`` is what left the scene (each patch's shot power × the share of cosine-weighted
+    rays from it that hit nothing); ``discretization`` is what the point receivers did not catch
+    although it stayed in the scene (negative: what they over-caught) — a lamp's hot spot spread
+    over coarse elements. ``error`` checks the solver's books; ``discretization`` judges the mesh.
 
     Attributes
     ----------
-    emitted, absorbed, escaped, unshot : float — W (luminance)
+    emitted, absorbed, escaped, discretization, unshot : float — W (luminance)
     """
 
     emitted: float
     absorbed: float
     escaped: float
+    discretization: float
     unshot: float
 
     @property
     def error(self) -> float:
-        """|emitted − absorbed − escaped − unshot| / emitted (0 when nothing was emitted)."""
+        """|emitted − absorbed − escaped − discretization − unshot| / emitted (0 when nothing was
+        emitted)."""
         if self.emitted <= 0:
             return 0.0
-        return abs(self.emitted - self.absorbed - self.escaped - self.unshot) / self.emitted
+        return abs(self.emitted - self.absorbed - self.escaped - self.discretization
+                   - self.unshot) / self.emitted
+
+
+def escape_fractions(h, caster, offset, n=32, seed=0):
+    """(P,) share of each patch's light that leaves the scene: cosine-weighted rays from
+    stratified points on the patch that hit nothing (a window, a wall's outer side).
+
+    Independent of the form factors: the solvers' own books count as "escaped" whatever their
+    point receivers do not catch, which includes discretisation loss (a lamp's hot spot on coarse
+    elements); this tells the two apart.
+    """
+    rng = np.random.default_rng(seed + 13)
+    P = h.n_patches
+    out = np.zeros(P)
+    chunk = max(1, (1 << 18) // n)
+    for a in range(0, P, chunk):
+        b = min(P, a + chunk)
+        k = b - a
+        uv = (stratified_unit_square(n, rng)[None] + rng.random((k, 1, 2))) % 1.0
+        pts = sample_polygons(h.patch_polygon[a:b], h.patch_is_quad[a:b], uv)
+        d = (stratified_unit_square(n, rng)[None] + rng.random((k, 1, 2))) % 1.0
+        r, phi = np.sqrt(d[..., 0]), 2 * np.pi * d[..., 1]
+        local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - d[..., 0])], -1)
+        normal = h.patch_normal[a:b]
+        dirs = np.einsum("knj,kjm->knm", local, local_frames(normal))
+        org = pts + normal[:, None, :] * offset
+        prim, _ = caster.intersect(org.reshape(-1, 3), dirs.reshape(-1, 3))
+        out[a:b] = (prim.reshape(k, n) < 0).mean(axis=1)
+    return out
 
 
 class _Context:
@@ -756,7 +815,7 @@ class _Context:
         return unshot_power / area / np.maximum(1 - rho_bar, 1e-3), area, rho_bar
 
     def finish(self, L, reached, unshot_power, unshot_signed, unshot_abs, absorbed, escaped,
-               settings, **kw):
+               settings, shot=None, **kw):
         """Add the ambient term, estimate the error, balance the energy → Solution.
 
         unshot_power (3,): the unshot power the ambient term spreads (of surfaces light reaches);
@@ -785,16 +844,26 @@ class _Context:
             assert np.isfinite(L).all() and (L >= -1e-9 * max(L.max(), 1.0)).all()
             L = np.maximum(L, 0.0)
         kept = self.emitted - escaped
+        # What really left the scene: each patch's shot power × its escaping share (rays); the
+        # rest of the books' "escaped" is discretisation loss.
+        out = 0.0
+        probes = 0
+        if shot is not None and self.emitted > 0:
+            probes = _ESCAPE_RAYS * h.n_patches
+            esc = escape_fractions(h, self.rows.caster, self.rows.offset, _ESCAPE_RAYS,
+                                   seed=settings.seed)
+            out = float(shot @ esc)
         energy = EnergyBalance(emitted=np.pi * self.emitted, absorbed=np.pi * absorbed,
-                               escaped=np.pi * escaped,
+                               escaped=np.pi * out, discretization=np.pi * (escaped - out),
                                unshot=np.pi * float(unshot_signed @ LUMINANCE))
         rows = self.rows
         return Solution(receiver_radiance=L,
                         unshot_fraction=float(unshot_abs @ LUMINANCE) / kept if kept > 0 else 0.0,
-                        escaped_fraction=escaped / self.emitted if self.emitted > 0 else 0.0,
+                        escaped_fraction=out / self.emitted if self.emitted > 0 else 0.0,
                         ambient=ambient, rows_computed=rows.computed,
                         seconds_form_factors=rows.seconds, gathered=reached,
-                        rays_skipped=rows.rays_skipped, error_estimate=error, energy=energy, **kw)
+                        rays_skipped=rows.rays_skipped, error_estimate=error, energy=energy,
+                        escape_rays=probes, **kw)
 
 
 def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=None,
@@ -888,6 +957,7 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
     power = patch_power()
     total0 = ctx.emitted
     escaped = absorbed = 0.0
+    shot_total = np.zeros(h.n_patches)                # luminance power each patch has shot
     gathered = ctx.lit.copy()                         # receivers that light reaches
     reachable = gathered | (h.receiver_emission.max(axis=1) > 0)
     shots = steps = 0
@@ -921,7 +991,9 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
             corner_unshot[e] += x * valid[e]
         got = rows.get([int(p) for p in chosen])
         incident = _incident(got, corner_unshot, w, reachable, ev, R)
-        shot = float(((power[chosen] + h.patch_area[chosen, None] * extra) @ LUMINANCE).sum())
+        shot_each = (power[chosen] + h.patch_area[chosen, None] * extra) @ LUMINANCE
+        shot_total[chosen] += shot_each
+        shot = float(shot_each.sum())
         for e, x in zip(elems, extra):
             corner_unshot[e] = -x * valid[e]
         # What did not land on a surface left the scene (a window, a wall's outer side).
@@ -933,7 +1005,7 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
             # (The hemicube's receiver values come from reciprocity with the shooter's hemicube,
             # which only bounds the shooter's row: its delta form factors sum to 1.)
             worst = int(np.argmax(rows.f_sum))
-            assert rows.f_sum[worst] <= 1 + 1e-4, (
+            assert rows.f_sum[worst] <= 1 + tol.row_sum_slack, (
                 f"form factors of receiver {worst} sum to {rows.f_sum[worst]:.6f} > 1")
         inc = _scatter(h, incident, twin)
         L += inc
@@ -964,7 +1036,8 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
     unshot_abs = np.einsum("e,ek,ekc->c", h.element_area, w, np.abs(corner_unshot))
     return ctx.finish(L, gathered, power[receives].sum(axis=0), power.sum(axis=0), unshot_abs,
                       absorbed,
-                      escaped, settings, solver="PROGRESSIVE", shots=shots, steps=steps)
+                      escaped, settings, shot=shot_total, solver="PROGRESSIVE", shots=shots,
+                      steps=steps)
 
 
 def _gathering(ctx, settings, jacobi, progress, should_cancel):
@@ -1073,8 +1146,14 @@ def _gathering(ctx, settings, jacobi, progress, should_cancel):
         report(frac, f"sweep {sweeps}, unshot {min(left / max(kept, 1e-300), 1.0):.2%}"
                + _eta(t_solve, (frac - 0.5) * 2))
     absorbed = float((ctx.rw @ (KL * (1 - ctx.albedo))) @ LUMINANCE)
+    # The residual is the light the next Jacobi step adds: in the shown result it is the unshot
+    # light the shooting solver would show (received, not yet passed on), which the ambient term
+    # then carries on. The energy balance is that of L before it (the residual counts as unshot).
+    lum_e = h.element_area * np.einsum("ek,ek->e", w, (L @ LUMINANCE)[ev])
+    shot = np.bincount(h.element_patch, lum_e, minlength=h.n_patches)
+    L = L + res
     return ctx.finish(L, gathers, ctx.rw[gathers] @ res[gathers], ctx.rw @ res, unshot_abs,
-                      absorbed, escaped, settings,
+                      absorbed, escaped, settings, shot=shot,
                       solver="JACOBI" if jacobi else "GAUSS_SEIDEL", shots=0, steps=sweeps)
 
 

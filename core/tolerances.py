@@ -23,6 +23,10 @@ class Tolerances:
     #: Quads whose corners leave their mean plane by more than this fraction of their size are
     #: split into two triangles. Why: radiosity patches must be planar (see split_warped_quads).
     max_quad_warp: float = 1e-5
+    #: Face corners closer than this fraction of the scene diagonal are the same point when
+    #: looking for coincident faces (a surface modelled twice). Why: duplicates made in Blender
+    #: (Shift+D without moving, a mirrored copy) match to float32 precision, ~1e-7 relative.
+    coincident_corner: float = 1e-6
     #: Faces whose area is below this fraction of diagonal² are degenerate.
     min_face_area: float = 1e-14
     #: Cross products shorter than this (relative to the edge lengths) contribute nothing to
@@ -37,6 +41,12 @@ class Tolerances:
     #: on the Cornell box's blocks). Over a whole room it averages out (the closed furnace box
     #: lands exactly what it shoots), which is why rows are not renormalised.
     landed_slack: float = 0.25
+    #: Strict mode: a receiver's form factors may sum to this much above 1. Why: the far field
+    #: first casts one shadow ray per shooter element and adds rays only where they disagree, so a
+    #: partly hidden element that the first ray saw counts as fully visible (measured: up to
+    #: 0.9 % over 1 with a cube standing inside a furnace box, 2.1 % with two interpenetrating
+    #: cubes); an empty room sums to 1 within 1e-7.
+    row_sum_slack: float = 0.05
 
 
 TOLERANCES = Tolerances()

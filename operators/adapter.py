@@ -522,9 +522,10 @@ def write_refined_copies(export, result, attribute_name, context):
         if len(faces) == 0:
             continue
         elems = []
-        for f in faces:
-            a, b = h.face_elements[f], h.face_elements[f + 1]
-            ids = np.arange(a, b) + (E0 if result.face_side[f] else 0)
+        hf, flip = result.hierarchy_face(faces)
+        for f, g, fl in zip(faces, hf, flip):
+            a, b = h.face_elements[g], h.face_elements[g + 1]
+            ids = np.arange(a, b) + (E0 if bool(result.face_side[f]) != bool(fl) else 0)
             elems.append(ids)
         elems = np.concatenate(elems)
         # Boundary loops with T-vertices (conforming: no cracks where elements of different
@@ -557,7 +558,7 @@ def write_refined_copies(export, result, attribute_name, context):
             for slot in source.material_slots:
                 mesh.materials.append(slot.material)
             slot_names = [s.material.name if s.material else "(no material)" for s in source.material_slots]
-            face_mat = geo.face_material[np.repeat(faces, [h.face_elements[f + 1] - h.face_elements[f] for f in faces])]
+            face_mat = geo.face_material[np.repeat(faces, [h.face_elements[g + 1] - h.face_elements[g] for g in hf])]
             names_of = np.array(result.scene.materials.names, dtype=object)[face_mat]
             lookup = {n: i for i, n in enumerate(slot_names)}
             mat_of_face = np.array([lookup.get(n, 0) for n in names_of], np.int32)

@@ -125,3 +125,19 @@ def add_light(kind, location, rotation=(0.0, 0.0, 0.0), **props):
     obj.rotation_euler = rotation
     bpy.context.scene.collection.objects.link(obj)
     return obj
+
+
+def raw_mesh(name, vertices, faces, material, edges=()):
+    """A mesh object exactly as given: faces may repeat a vertex, ``edges`` may be loose.
+
+    Unlike ``mesh_object`` nothing is dropped or checked (``from_pydata`` without ``validate``),
+    so a test can hand the exporter the defects users make.
+    """
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([tuple(map(float, v)) for v in vertices], [tuple(e) for e in edges],
+                     [tuple(int(i) for i in f) for f in faces])
+    mesh.update()
+    mesh.materials.append(material)
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj

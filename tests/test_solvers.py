@@ -120,8 +120,10 @@ def test_energy_balance_closes_in_an_open_bright_box(solver):
     for rep in (dull, bright):
         e = rep.energy
         assert e["balance_error"] < 1e-3
-        assert abs(e["emitted_w"] - e["absorbed_w"] - e["escaped_w"] - e["unshot_w"]) \
-            < 1e-3 * e["emitted_w"]
+        assert abs(e["emitted_w"] - e["absorbed_w"] - e["escaped_w"] - e["discretization_w"]
+                   - e["unshot_w"]) < 1e-3 * e["emitted_w"]
+        # The open box's elements catch what stays in it: little is lost between receivers.
+        assert abs(e["discretization_w"]) < 0.02 * e["emitted_w"]
         assert e["absorbed_w"] > 0 and e["escaped_w"] > 0
     assert bright.escaped_fraction > dull.escaped_fraction
 
@@ -169,8 +171,8 @@ def test_report_carries_the_convergence_figures():
                 "seconds", "escaped_fraction"):
         assert key in d, key
     assert d["shots"] > 0 and d["iterations"] > 0
-    assert set(d["energy"]) == {"emitted_w", "absorbed_w", "escaped_w", "unshot_w",
-                                "balance_error"}
+    assert set(d["energy"]) == {"emitted_w", "absorbed_w", "escaped_w", "discretization_w",
+                                "unshot_w", "balance_error"}
     for stage in ("hierarchy", "embree", "direct", "form_factors", "solve", "output"):
         assert stage in d["seconds"]
     assert 0 < d["error_estimate"] < 0.05
