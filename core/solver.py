@@ -41,6 +41,9 @@ from .tolerances import TOLERANCES
 #: Rec. 709 luminance weights: how unshot RGB power is ranked and measured.
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 _PAIR_CHUNK = 1 << 16
+#: Most form-factor entries the patches of one shooting step may hold (~40 bytes each while
+#: they are computed): fewer patches per step where rows are huge (fine elements, big patches).
+_STEP_ENTRIES = 1 << 25
 #: Most (pair, element) entries the far field expands at once (memory: ~100 bytes each).
 _EXPAND_CHUNK = 1 << 21
 #: Cosine-weighted rays per patch that measure how much of its light leaves the scene.
@@ -546,6 +549,18 @@ class _Rows:
                              empty, empty, np.zeros(0, np.float64))
         return fresh
 
+    def _chunks(self, shooters, s_loc, limit):
+        """Slices of pairs (shooter ``s_loc``, in order) whose patches' elements add up to at
+        most ``limit`` each (at least one pair per slice)."""
+        patches = shooters[s_loc]
+        ends = np.cumsum(self.patch_start[patches + 1] - self.patch_start[patches])
+        start = 0
+        while start < len(s_loc):
+            base = ends[start - 1] if start else 0
+            stop = max(int(np.searchsorted(ends, base + limit, side="right")), start + 1)
+            yield slice(start, stop)
+            start = stop
+
     def _far_field(self, shooters, n_s, r_idx, s_loc, f, k_full, far, rng):
         """Far-field entries (pair, element, value) of the pairs ``far``, stratified by the
         patch's elements: one ray per element first; pairs whose rays disagree (a shadow
@@ -610,27 +625,27 @@ class _Rows:
         dist = np.linalg.norm(self.r_point[r_idx] - centroid[s_loc], axis=1)
         near = dist < _NEAR * h.patch_size[shooters][s_loc]
         far = np.flatnonzero(~near)
-        # Far field (see _far_field), in chunks of pairs whose (pair, element) expansion stays within _EXPAND_CHUNK entries
-        # (large patches of many elements over many receivers would not fit in memory at once).
-        patches = shooters[s_loc[far]]
-        counts = self.patch_start[patches + 1] - self.patch_start[patches]
-        ends = np.cumsum(counts)
-        parts = []
-        start = 0
-        while start < len(far):
-            stop = int(np.searchsorted(ends, (ends[start - 1] if start else 0) + _EXPAND_CHUNK,
-                                       side="right"))
-            stop = max(stop, start + 1)
-            parts.append(self._far_field(shooters, n_s, r_idx, s_loc, f, k_full, far[start:stop],
-                                         rng))
-            start = stop
+        # Far field (see _far_field) and near field, each in chunks of pairs whose (pair,
+        # element) expansion stays within _EXPAND_CHUNK entries: large patches of many elements
+        # over many receivers would not fit in memory at once.
+        parts = [self._far_field(shooters, n_s, r_idx, s_loc, f, k_full, far[c], rng)
+                 for c in self._chunks(shooters, s_loc[far], _EXPAND_CHUNK)]
         if parts:
             f_pair, f_elem, f_val = (np.concatenate(x) for x in zip(*parts))
         else:
             f_pair = f_elem = np.zeros(0, np.int64)
             f_val = np.zeros(0)
         near_idx = np.flatnonzero(near)
-        n_pair, n_elem, n_val = self._near_field(shooters, n_s, r_idx[near_idx], s_loc[near_idx], rng)
+        parts = []
+        for c in self._chunks(shooters, s_loc[near_idx], _EXPAND_CHUNK // 8):
+            sub = near_idx[c]
+            p_, e_, v_ = self._near_field(shooters, n_s, r_idx[sub], s_loc[sub], rng)
+            parts.append((np.arange(len(near_idx))[c][p_], e_, v_))
+        if parts:
+            n_pair, n_elem, n_val = (np.concatenate(x) for x in zip(*parts))
+        else:
+            n_pair = n_elem = np.zeros(0, np.int64)
+            n_val = np.zeros((0, 4))
         n_recv = r_idx[near_idx][n_pair]
         n_shooter = s_loc[near_idx][n_pair]
         # Pairs are sorted by shooter and the expansions keep their order: slice rows directly.
@@ -917,6 +932,13 @@ def _progress_fraction(left, kept, target):
     return min(1.0, max(0.0, np.log(max(left, 1e-300) / kept) / np.log(target)))
 
 
+def _step_cap(h):
+    """Most patches one step may shoot so that their rows — one entry per receiver and shooter
+    element, about receivers/2 × elements per patch each — stay within _STEP_ENTRIES."""
+    per_row = 0.5 * h.n_receivers * h.n_elements / max(h.n_patches, 1)
+    return max(1, int(_STEP_ENTRIES // max(per_row, 1.0)))
+
+
 def _receiving(h, gathered):
     """(P,) bool: patches with an element corner that light reached."""
     return np.bincount(h.element_patch, gathered[h.element_vertices].any(axis=1),
@@ -961,6 +983,7 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
     gathered = ctx.lit.copy()                         # receivers that light reaches
     reachable = gathered | (h.receiver_emission.max(axis=1) > 0)
     shots = steps = 0
+    step_cap = _step_cap(h)
     t_start = time.perf_counter()
     while total0 > 0:
         size = patch_size()
@@ -979,7 +1002,7 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
             extra_all = patch_albedo * np.maximum(amb, 0.0)[None, :] * receives[:, None]
         # Patches are ranked by what they would shoot now: unshot plus the overshoot.
         rank = patch_size(extra_all) if settings.overshoot else size
-        k = min(settings.shots_per_step, int((rank > 0).sum()))
+        k = min(settings.shots_per_step, step_cap, int((rank > 0).sum()))
         if k == 0:
             break
         chosen = np.argpartition(-rank, k - 1)[:k]
@@ -1055,7 +1078,7 @@ def _gathering(ctx, settings, jacobi, progress, should_cancel):
     flat = K.reshape(-1)
     near_rows = []
     patches = np.arange(h.n_patches)
-    batch = max(2, settings.shots_per_step * 4)
+    batch = max(1, min(settings.shots_per_step * 4, 4 * _step_cap(h)))
 
     def add(idx, elem, coef, sign=1.0):
         for k in range(4):

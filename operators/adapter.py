@@ -211,7 +211,9 @@ def _mesh_arrays(mesh, matrix):
     faces = np.concatenate(out_faces)
     loops = np.concatenate(out_loops)
     mats = np.concatenate(out_mat)
-    if np.linalg.det(m[:3, :3]) < 0:  # a mirroring transform flips the winding: restore it
+    with np.errstate(invalid="ignore"):  # a NaN transform is refused by name in validation
+        mirrored = np.linalg.det(m[:3, :3]) < 0
+    if mirrored:  # a mirroring transform flips the winding: restore it
         faces = faces.copy()
         loops = loops.copy()
         quad = faces[:, 3] >= 0

@@ -342,13 +342,17 @@ def test_quad_with_one_repeated_vertex_is_lit_like_its_triangle():
 
 # --- 5. z-fighting --------------------------------------------------------------------------
 
-def test_floor_duplicated_in_place_is_lit_like_a_single_floor(clean_room):
-    # The same floor twice (a common modelling slip): both copies must look like the single
-    # floor, and the room must not get the floor's reflection twice.
+@pytest.mark.parametrize("flipped", [False, True], ids=["same_winding", "flipped_copy"])
+def test_floor_duplicated_in_place_is_lit_like_a_single_floor(clean_room, flipped):
+    # The same floor twice (a common modelling slip), also as a copy with reversed winding: both
+    # copies must look like the single floor (AUTO shows the lit side), the room must not get
+    # the floor's reflection twice, and the bake says what it did, naming the objects.
     floor = ceiling_lit_specs()[0]
-    specs = ceiling_lit_specs() + [ds.MeshSpec("Floor2", floor.vertices, floor.faces, "Wall")]
+    faces = floor.faces[:, ::-1] if flipped else floor.faces
+    specs = ceiling_lit_specs() + [ds.MeshSpec("Floor2", floor.vertices, faces, "Wall")]
     result = bake_scene(room_scene(specs, le=1.0), settings())
     assert_finite(result)
+    assert any("coincide" in w and "'Floor2' on 'Floor'" in w for w in result.report.warnings)
     pts = wall_points()["Floor"]
     ref = sample(clean_room, "Floor", pts)
     for name in ("Floor", "Floor2"):
