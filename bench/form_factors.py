@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from bench.plot import _line, _text, write_png
+from bench.plot import _line, _text, log_axes, write_png
 from radiosity_baker.core.ffmethods import area_form_factors, source_triangles
 from radiosity_baker.core.raycast import RayCaster
 
@@ -151,21 +151,7 @@ def plot(rows, path):
         ox = (s % 2) * (pw + ml + mr) + ml
         oy = legend_h + (s // 2) * (ph + mt + mb) + mt
         _text(img, ox, oy - 18, name.split(" (")[0] + " " + name[name.index("("):])
-
-        def to_px(t, e):
-            u = (np.log10(t) - tx[0]) / (tx[1] - tx[0])
-            v = (np.log10(max(abs(e), 1e-12)) - ey[0]) / (ey[1] - ey[0])
-            return ox + u * pw, oy + (1 - v) * ph
-        for d in range(int(tx[0]), int(tx[1]) + 1):
-            x, _ = to_px(10.0 ** d, 1.0)
-            _line(img, x, oy, x, oy + ph, (225, 225, 225))
-            _text(img, int(x) - 12, oy + ph + 6, f"1E{d}")
-        for d in range(int(ey[0]), int(ey[1]) + 1):
-            _, y = to_px(1.0, 10.0 ** d)
-            _line(img, ox, y, ox + pw, y, (225, 225, 225))
-            _text(img, ox - 44 if d < 0 else ox - 36, int(y) - 5, f"1E{d}")
-        for a, b, c, d in ((0, 0, pw, 0), (0, ph, pw, ph), (0, 0, 0, ph), (pw, 0, pw, ph)):
-            _line(img, ox + a, oy + b, ox + c, oy + d, (0, 0, 0))
+        to_px = log_axes(img, ox, oy, pw, ph, tx, ey)
         _text(img, ox + pw - 110, oy + ph + 22, "TIME (S)")
         for key, runs in series.items():
             pts = [to_px(*cells[s]) for cells in runs]

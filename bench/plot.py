@@ -56,6 +56,26 @@ PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 1
            (140, 86, 75)]
 
 
+def log_axes(img, ox, oy, pw, ph, tx, ey):
+    """A log-log panel at (ox, oy) of pw × ph pixels over decades ``tx`` (x) and ``ey`` (y):
+    grey decade lines with "1E<d>" labels and a black frame. Returns px(x, y) → pixel (float)."""
+    def px(x, y):
+        u = (np.log10(x) - tx[0]) / (tx[1] - tx[0])
+        v = (np.log10(max(abs(y), 1e-12)) - ey[0]) / (ey[1] - ey[0])
+        return ox + u * pw, oy + (1 - v) * ph
+    for d in range(int(tx[0]), int(tx[1]) + 1):
+        x, _ = px(10.0 ** d, 1.0)
+        _line(img, x, oy, x, oy + ph, (225, 225, 225))
+        _text(img, int(x) - 12, oy + ph + 6, f"1E{d}")
+    for d in range(int(ey[0]), int(ey[1]) + 1):
+        _, y = px(1.0, 10.0 ** d)
+        _line(img, ox, y, ox + pw, y, (225, 225, 225))
+        _text(img, ox - 44 if d < 0 else ox - 36, int(y) - 5, f"1E{d}")
+    for a, b, c, d in ((0, 0, pw, 0), (0, ph, pw, ph), (0, 0, 0, ph), (pw, 0, pw, ph)):
+        _line(img, ox + a, oy + b, ox + c, oy + d, (0, 0, 0))
+    return px
+
+
 def loglog_panels(path, panels, xlabel, ylabel="REL. ERROR"):
     """panels: [(title, {series name: [(x, y), ...]})] → one PNG, panels side by side."""
     names = []
@@ -77,22 +97,8 @@ def loglog_panels(path, panels, xlabel, ylabel="REL. ERROR"):
         if tx[1] - tx[0] < 1:
             tx = (tx[0], tx[0] + 1)
         ox, oy = s * (pw + ml + mr) + ml, legend_h + mt
-
-        def px(x, y):
-            u = (np.log10(x) - tx[0]) / (tx[1] - tx[0])
-            v = (np.log10(max(y, 1e-12)) - ey[0]) / (ey[1] - ey[0])
-            return ox + u * pw, oy + (1 - v) * ph
         _text(img, ox, oy - 20, title)
-        for d in range(int(tx[0]), int(tx[1]) + 1):
-            x, _ = px(10.0 ** d, 1.0)
-            _line(img, x, oy, x, oy + ph, (225, 225, 225))
-            _text(img, int(x) - 12, oy + ph + 6, f"1E{d}")
-        for d in range(int(ey[0]), int(ey[1]) + 1):
-            _, y = px(1.0, 10.0 ** d)
-            _line(img, ox, y, ox + pw, y, (225, 225, 225))
-            _text(img, ox - 44 if d < 0 else ox - 36, int(y) - 5, f"1E{d}")
-        for a, b, c, d in ((0, 0, pw, 0), (0, ph, pw, ph), (0, 0, 0, ph), (pw, 0, pw, ph)):
-            _line(img, ox + a, oy + b, ox + c, oy + d, (0, 0, 0))
+        px = log_axes(img, ox, oy, pw, ph, tx, ey)
         _text(img, ox + pw - 8 * len(xlabel), oy + ph + 24, xlabel)
         for name, pts in series.items():
             q = [px(x, y) for x, y in pts]

@@ -175,6 +175,20 @@ def _box_on_floor(name, x0, y0, x1, y1, height, material="Box"):
     return MeshSpec(name, verts, np.arange(20).reshape(5, 4), material)
 
 
+def room_walls(size):
+    """Corners (4, 3) of the six inward-facing walls of a box room ``size`` = (x, y, z) with a
+    corner at the origin: name → corners, in the order Floor, Front, Back, Left, Right, Ceiling."""
+    sx, sy, sz = size
+    return {
+        "Floor": [(0, 0, 0), (sx, 0, 0), (sx, sy, 0), (0, sy, 0)],
+        "Front": [(0, 0, 0), (0, 0, sz), (sx, 0, sz), (sx, 0, 0)],
+        "Back": [(0, sy, 0), (sx, sy, 0), (sx, sy, sz), (0, sy, sz)],
+        "Left": [(0, 0, 0), (0, sy, 0), (0, sy, sz), (0, 0, sz)],
+        "Right": [(sx, 0, 0), (sx, 0, sz), (sx, sy, sz), (sx, sy, 0)],
+        "Ceiling": [(0, 0, sz), (0, sy, sz), (sx, sy, sz), (sx, 0, sz)],
+    }
+
+
 def shadow_room(floor_resolution=4, wall_resolution=4):
     """Sharp shadows: two boxes on the floor of a closed 3 × 3 × 2.4 m room under a small lamp.
 
@@ -183,15 +197,9 @@ def shadow_room(floor_resolution=4, wall_resolution=4):
     compare it with a much denser copy. Returns (specs, materials).
     """
     sx, sy, sz = 3.0, 3.0, 2.4
-    walls = {
-        "Front": [(0, 0, 0), (0, 0, sz), (sx, 0, sz), (sx, 0, 0)],
-        "Back": [(0, sy, 0), (sx, sy, 0), (sx, sy, sz), (0, sy, sz)],
-        "Left": [(0, 0, 0), (0, sy, 0), (0, sy, sz), (0, 0, sz)],
-        "Right": [(sx, 0, 0), (sx, 0, sz), (sx, sy, sz), (sx, sy, 0)],
-        "Ceiling": [(0, 0, sz), (0, sy, sz), (sx, sy, sz), (sx, 0, sz)],
-    }
-    specs = [MeshSpec("Floor", *grid_quad([(0, 0, 0), (sx, 0, 0), (sx, sy, 0), (0, sy, 0)],
-                                          floor_resolution, floor_resolution), "Floor")]
+    walls = room_walls((sx, sy, sz))
+    specs = [MeshSpec("Floor", *grid_quad(walls.pop("Floor"), floor_resolution, floor_resolution),
+                      "Floor")]
     specs += [MeshSpec(n, *grid_quad(c, wall_resolution, wall_resolution), "Wall")
               for n, c in walls.items()]
     specs.append(_box_on_floor("BoxA", 0.7, 0.8, 1.3, 1.4, 0.6))

@@ -45,8 +45,9 @@ class BakeReport:
     #: What the solve left to the ambient term, relative to the mean exitant radiance: a bound on
     #: the remaining solver error (not the discretisation's).
     error_estimate: float = 0.0
-    #: Power entering the solve and where it went, W (luminance): emitted, absorbed, escaped,
-    #: unshot; and |emitted − absorbed − escaped − unshot| / emitted.
+    #: Power entering the solve and where it went, W (luminance): emitted_w, absorbed_w,
+    #: escaped_w, discretization_w, unshot_w, and balance_error = |emitted − absorbed − escaped −
+    #: discretization − unshot| / emitted (see solver.EnergyBalance).
     energy: Dict[str, float] = None
 
     def as_dict(self) -> dict:
@@ -215,6 +216,49 @@ def coincident_faces(geo, diagonal, tol=TOLERANCES):
     return dup, orig, corner, flipped
 
 
+def _drop_coincident(scene, coincident):
+    """The scene without the later copies of coincident faces, and a warning naming them."""
+    dup, orig, _, _ = coincident
+    if not len(dup):
+        return scene, []
+    geo = scene.geometry
+    names = geo.object_names
+    pairs = sorted({(names[geo.face_object[a]], names[geo.face_object[b]]) for a, b in zip(dup, orig)})
+    listing = ", ".join(f"'{a}' on '{b}'" if a != b else f"'{a}' on itself" for a, b in pairs)
+    keep = np.ones(geo.n_faces, bool)
+    keep[dup] = False
+    return (Scene(geo.subset(keep), scene.materials, scene.lights, scene.warnings),
+            [f"{len(dup)} face(s) coincide with other faces ({listing}): only one copy of each "
+             "takes part in the lighting, the others show its result"])
+
+
+def _show_coincident(full, coincident, h, sol, corner, side, mode):
+    """Corner radiance and sides for every face of ``full``: the coincident copies show the
+    result of the face that took part (its other side where they face opposite ways).
+
+    Returns (corner (F, 4, 3), side (F,), face_map (F,), face_flip (F,)) for :class:`BakeResult`.
+    """
+    dup, orig, dup_corner, dup_flip = coincident
+    F = full.geometry.n_faces
+    keep = np.ones(F, bool)
+    keep[dup] = False
+    face_map = np.cumsum(keep) - 1
+    face_map[dup] = face_map[orig]
+    face_flip = np.zeros(F, bool)
+    face_flip[dup] = dup_flip
+    full_corner = np.zeros((F, 4, 3))
+    full_corner[keep] = corner
+    full_side = np.zeros(F, np.int8)
+    full_side[keep] = side
+    o = face_map[dup]
+    shown = side[o] if mode == "AUTO" else dup_flip.astype(np.int8)
+    recv = h.corner_receiver[o[:, None], dup_corner, shown.astype(np.int64)[:, None]]   # (d, 4)
+    valid = full.geometry.faces[dup] >= 0
+    full_corner[dup] = np.where(valid[..., None], sol.receiver_radiance[np.maximum(recv, 0)], 0.0)
+    full_side[dup] = shown ^ dup_flip
+    return full_corner, full_side, face_map, face_flip
+
+
 def _direct(scene, h, caster, settings, tol, receivers=None, salt=1):
     """(n, 3) irradiance from Blender lights at ``receivers`` of ``h`` (default: all)."""
     idx = np.arange(h.n_receivers) if receivers is None else np.asarray(receivers, np.int64)
@@ -327,18 +371,9 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     scene, more = validate(scene, settings.skip_degenerate, tol)
     warnings += more
     full = scene
-    dup, orig, dup_corner, dup_flip = coincident_faces(scene.geometry, scene.diagonal, tol)
-    if len(dup):
-        geo = scene.geometry
-        names = geo.object_names
-        pairs = sorted({(names[geo.face_object[a]], names[geo.face_object[b]])
-                        for a, b in zip(dup, orig)})
-        listing = ", ".join(f"'{a}' on '{b}'" if a != b else f"'{a}' on itself" for a, b in pairs)
-        warnings.append(f"{len(dup)} face(s) coincide with other faces ({listing}): only one copy "
-                        "of each takes part in the lighting, the others show its result")
-        keep = np.ones(geo.n_faces, bool)
-        keep[dup] = False
-        scene = Scene(geo.subset(keep), scene.materials, scene.lights, scene.warnings)
+    coincident = coincident_faces(scene.geometry, scene.diagonal, tol)
+    scene, more = _drop_coincident(scene, coincident)
+    warnings += more
     warnings += _small_next_to_the_offset(scene, tol)
     element_size, patch_size = auto_sizes(scene, settings)
     h = build_hierarchy(scene, element_size, patch_size, tol, depth=settings.max_depth)
@@ -436,26 +471,10 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     if not np.isfinite(corner).all():  # never write NaN: this is a bug, not bad input
         raise FloatingPointError("Non-finite radiance computed; nothing was written")
     face_map = face_flip = None
-    if len(dup):
-        # Coincident faces show the result of the face that took part (its other side where
-        # they face opposite ways).
-        keep = np.ones(full.geometry.n_faces, bool)
-        keep[dup] = False
-        face_map = np.cumsum(keep) - 1
-        face_map[dup] = face_map[orig]
-        face_flip = np.zeros(full.geometry.n_faces, bool)
-        face_flip[dup] = dup_flip
-        full_corner = np.zeros((full.geometry.n_faces, 4, 3))
-        full_corner[keep] = corner
-        full_side = np.zeros(full.geometry.n_faces, np.int8)
-        full_side[keep] = side
-        o = face_map[dup]
-        shown = side[o] if settings.side_output == "AUTO" else dup_flip.astype(np.int8)
-        recv = h.corner_receiver[o[:, None], dup_corner, shown.astype(np.int64)[:, None]]   # (d, 4)
-        valid = full.geometry.faces[dup] >= 0
-        full_corner[dup] = np.where(valid[..., None], sol.receiver_radiance[np.maximum(recv, 0)], 0.0)
-        full_side[dup] = shown ^ dup_flip
-        corner, side, scene = full_corner, full_side, full
+    if len(coincident[0]):
+        corner, side, face_map, face_flip = _show_coincident(full, coincident, h, sol, corner,
+                                                             side, settings.side_output)
+        scene = full
     rep = BakeReport(seconds=seconds, patches=h.n_patches, elements=h.n_elements,
                      receivers=h.n_receivers, shots=sol.shots, rays=rays,
                      unshot_fraction=sol.unshot_fraction, element_size=element_size,

@@ -62,6 +62,15 @@ _UNIT_QUAD = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 _UNIT_TRI = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
 
 
+def _cosine_directions(uv, normals):
+    """(k, n, 3) cosine-weighted directions (Malley's method) about ``normals`` (k, 3) from unit-
+    square samples ``uv`` (k, n, 2)."""
+    rad = np.sqrt(uv[..., 0])
+    phi = 2 * np.pi * uv[..., 1]
+    local = np.stack([rad * np.cos(phi), rad * np.sin(phi), np.sqrt(1 - uv[..., 0])], -1)
+    return np.einsum("knj,kjm->knm", local, local_frames(normals))
+
+
 def _map_param(parent, is_quad, local, shared=False):
     """Map local coordinates into parent polygons (bilinear for quads, affine for triangles).
 
@@ -160,7 +169,9 @@ class Solution:
         ``steps`` counts its shooting steps or sweeps
     error_estimate : float — the part of the answer the solve left to the ambient term,
         relative to the mean exitant radiance (luminance): a bound on the remaining error
-    energy : EnergyBalance — emitted, absorbed, escaped and unshot power
+    energy : EnergyBalance — emitted, absorbed, escaped, discretisation and unshot power
+    escape_rays : int — rays cast to measure what leaves the scene (included in the caster's
+        count; no shadow rays)
     """
 
     receiver_radiance: np.ndarray
@@ -269,8 +280,8 @@ class _Rows:
         return out
 
     def full_rows(self, patches):
-        """Rows of ``patches`` to every receiver (not cached), energy-conserving: for the
-        full-matrix solvers."""
+        """Rows of ``patches`` to every receiver, not cached (the full-matrix solvers keep them
+        in their matrix), timed and counted like :meth:`get`'s."""
         t0 = time.perf_counter()
         got = self.gather_rows(patches, None)
         self.seconds += time.perf_counter() - t0
@@ -353,10 +364,7 @@ class _Rows:
             rr = receivers[a:a + chunk]
             base = stratified_unit_square(n, rng)
             uv = (base[None] + rng.random((len(rr), 1, 2))) % 1.0          # (k, n, 2)
-            rad = np.sqrt(uv[..., 0])
-            phi = 2 * np.pi * uv[..., 1]
-            local = np.stack([rad * np.cos(phi), rad * np.sin(phi), np.sqrt(1 - uv[..., 0])], -1)
-            dirs = np.einsum("knj,kjm->knm", local, local_frames(self.r_normal[rr])).reshape(-1, 3)
+            dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
             org = np.repeat(self.r_origin[rr], n, axis=0)
             prim, t = self.caster.intersect(org, dirs)
             hit = np.flatnonzero(prim >= 0)
@@ -596,6 +604,7 @@ class _Rows:
         val = f[far][pair] * share
         keep = val > 0
         return far[pair[keep]], elem[keep], val[keep]
+
     def _compute_analytic(self, shooters, rng, receivers=None):
         h = self.h
         shooters = np.asarray(shooters, np.int64)
@@ -784,10 +793,8 @@ def escape_fractions(h, caster, offset, n=32, seed=0):
         uv = (stratified_unit_square(n, rng)[None] + rng.random((k, 1, 2))) % 1.0
         pts = sample_polygons(h.patch_polygon[a:b], h.patch_is_quad[a:b], uv)
         d = (stratified_unit_square(n, rng)[None] + rng.random((k, 1, 2))) % 1.0
-        r, phi = np.sqrt(d[..., 0]), 2 * np.pi * d[..., 1]
-        local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - d[..., 0])], -1)
         normal = h.patch_normal[a:b]
-        dirs = np.einsum("knj,kjm->knm", local, local_frames(normal))
+        dirs = _cosine_directions(d, normal)
         org = pts + normal[:, None, :] * offset
         prim, _ = caster.intersect(org.reshape(-1, 3), dirs.reshape(-1, 3))
         out[a:b] = (prim.reshape(k, n) < 0).mean(axis=1)
@@ -853,11 +860,9 @@ class _Context:
                 float(self.rw[reached].sum()), 1e-300)
             if mean_l > 0:
                 error = float((rho_bar * amb_abs) @ LUMINANCE) / mean_l
-        if not settings.strict:
-            L = np.maximum(L, 0.0)       # overshooting can leave a hair below zero in the dark
-        else:
+        if settings.strict:
             assert np.isfinite(L).all() and (L >= -1e-9 * max(L.max(), 1.0)).all()
-            L = np.maximum(L, 0.0)
+        L = np.maximum(L, 0.0)       # overshooting can leave a hair below zero in the dark
         kept = self.emitted - escaped
         # What really left the scene: each patch's shot power × its escaping share (rays); the
         # rest of the books' "escaped" is discretisation loss.
@@ -984,9 +989,9 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
     reachable = gathered | (h.receiver_emission.max(axis=1) > 0)
     shots = steps = 0
     step_cap = _step_cap(h)
+    size = patch_size()                               # unsigned unshot power per patch
     t_start = time.perf_counter()
     while total0 > 0:
-        size = patch_size()
         left = float(size.sum())
         if left <= settings.unshot_threshold * (total0 - escaped):
             break
@@ -1035,7 +1040,8 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
         gathered |= inc.max(axis=1) > 0
         reachable |= gathered
         corner_unshot += inc[ev] * valid
-        new_power = patch_power()
+        power = patch_power()
+        size = patch_size()
         if settings.strict:
             assert np.isfinite(inc).all(), "non-finite gather"
             if not settings.overshoot:
@@ -1044,13 +1050,12 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
                 assert landed_lum <= shot * (1 + tol.landed_slack), (
                     f"a step landed {landed_lum / shot:.4f} × the power it shot")
                 if ctx.albedo.max() * (1 + tol.landed_slack) < 1:
-                    new_left = float(patch_size().sum())
-                    assert new_left <= left * (1 + tol.invariant_slack), "unshot power rose"
-        power = new_power
+                    assert float(size.sum()) <= left * (1 + tol.invariant_slack), \
+                        "unshot power rose"
         shots += len(chosen)
         steps += 1
         if progress is not None:
-            now = float(patch_size().sum())
+            now = float(size.sum())
             kept = max(total0 - escaped, 1e-300)
             frac = _progress_fraction(now, kept, settings.unshot_threshold)
             progress(frac, f"shot {shots} patches, unshot {min(now / kept, 1.0):.2%}"
@@ -1058,8 +1063,7 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
     receives = _receiving(h, gathered)
     unshot_abs = np.einsum("e,ek,ekc->c", h.element_area, w, np.abs(corner_unshot))
     return ctx.finish(L, gathered, power[receives].sum(axis=0), power.sum(axis=0), unshot_abs,
-                      absorbed,
-                      escaped, settings, shot=shot_total, solver="PROGRESSIVE", shots=shots,
+                      absorbed, escaped, settings, shot=shot_total, solver="PROGRESSIVE", shots=shots,
                       steps=steps)
 
 
@@ -1080,10 +1084,10 @@ def _gathering(ctx, settings, jacobi, progress, should_cancel):
     patches = np.arange(h.n_patches)
     batch = max(1, min(settings.shots_per_step * 4, 4 * _step_cap(h)))
 
-    def add(idx, elem, coef, sign=1.0):
+    def add(idx, elem, coef):
         for k in range(4):
             m = coef[:, k] != 0
-            np.add.at(flat, idx[m] * R + ev[elem[m], k], sign * coef[m, k])
+            np.add.at(flat, idx[m] * R + ev[elem[m], k], coef[m, k])
 
     for a in range(0, len(patches), batch):
         if should_cancel is not None and should_cancel():
@@ -1160,11 +1164,9 @@ def _gathering(ctx, settings, jacobi, progress, should_cancel):
             # slowly converging smooth part in bright rooms).
             amb, _, _ = ctx.ambient(gathers, ctx.rw[gathers] @ res[gathers])
             corr = np.where(gathers[:, None], ctx.albedo * np.maximum(amb, 0.0)[None, :], 0.0)
-            KL, res_c = residual(L + corr)
+            KL_c, res_c = residual(L + corr)
             if (ctx.rw @ np.abs(res_c)) @ LUMINANCE < (ctx.rw @ np.abs(res)) @ LUMINANCE:
-                L, res = L + corr, res_c
-            else:
-                KL = K @ L
+                L, KL, res = L + corr, KL_c, res_c
         frac = 0.5 + 0.5 * _progress_fraction(left, max(kept, 1e-300), settings.unshot_threshold)
         report(frac, f"sweep {sweeps}, unshot {min(left / max(kept, 1e-300), 1.0):.2%}"
                + _eta(t_solve, (frac - 0.5) * 2))

@@ -4,7 +4,7 @@ import math
 import bpy
 import numpy as np
 
-from radiosity_baker.core.demo_scenes import grid_quad
+from radiosity_baker.core.demo_scenes import grid_quad, room_walls
 from radiosity_baker.operators.demo import black_world, mesh_object, new_material
 
 
@@ -15,17 +15,11 @@ def room(size=(2.0, 2.0, 1.5), resolution=6, rho=0.6, window=None, names=None):
     """
     sx, sy, sz = size
     mat = new_material("Wall", (rho, rho, rho))
-    walls = {
-        "Floor": [(0, 0, 0), (sx, 0, 0), (sx, sy, 0), (0, sy, 0)],
-        "Front": [(0, 0, 0), (0, 0, sz), (sx, 0, sz), (sx, 0, 0)],
-        "Back": [(0, sy, 0), (sx, sy, 0), (sx, sy, sz), (0, sy, sz)],
-        "Left": [(0, 0, 0), (0, sy, 0), (0, sy, sz), (0, 0, sz)],
-        "Right": [(sx, 0, 0), (sx, 0, sz), (sx, sy, sz), (sx, sy, 0)],
-    }
+    walls = room_walls(size)
+    ceiling = walls.pop("Ceiling")
     objects = [mesh_object(n, *grid_quad(c, resolution, resolution), mat) for n, c in walls.items()]
     if window is None:
-        objects.append(mesh_object("Ceiling", *grid_quad([(0, 0, sz), (0, sy, sz), (sx, sy, sz),
-                                                          (sx, 0, sz)], resolution, resolution), mat))
+        objects.append(mesh_object("Ceiling", *grid_quad(ceiling, resolution, resolution), mat))
     else:
         x0, x1, y0, y1 = window
         xs, ys = (0.0, x0, x1, sx), (0.0, y0, y1, sy)

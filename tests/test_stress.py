@@ -39,15 +39,8 @@ def settings(**changes):
 def room_specs(resolution=4, lamp=(0.8, 1.1), gap=0.3, half=0.2, size=ROOM):
     """A closed 2 × 2 × 1.5 m room (inward faces, one object per wall) with a square lamp of
     side ``2·half`` facing down ``gap`` under the ceiling (centre ``lamp``; None: no lamp)."""
-    sx, sy, sz = size
-    walls = {
-        "Floor": [(0, 0, 0), (sx, 0, 0), (sx, sy, 0), (0, sy, 0)],
-        "Front": [(0, 0, 0), (0, 0, sz), (sx, 0, sz), (sx, 0, 0)],
-        "Back": [(0, sy, 0), (sx, sy, 0), (sx, sy, sz), (0, sy, sz)],
-        "Left": [(0, 0, 0), (0, sy, 0), (0, sy, sz), (0, 0, sz)],
-        "Right": [(sx, 0, 0), (sx, 0, sz), (sx, sy, sz), (sx, sy, 0)],
-        "Ceiling": [(0, 0, sz), (0, sy, sz), (sx, sy, sz), (sx, 0, sz)],
-    }
+    sz = size[2]
+    walls = ds.room_walls(size)
     specs = [ds.MeshSpec(n, *grid_quad(c, resolution, resolution), "Wall") for n, c in walls.items()]
     if lamp is not None:
         (cx, cy), z = lamp, sz - gap
