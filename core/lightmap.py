@@ -7,17 +7,27 @@ The pieces a lightmap bake is built from:
 * :func:`rasterize` — every texel centre a triangle covers, with its barycentric coordinates, so
   a texel's world position and normal are interpolated from its triangle;
 * :func:`dilate` — spreading covered texels into the padding around them, so bilinear
-  filtering and mip-maps near a chart's border do not fetch the (black) background.
+  filtering and mip-maps near a chart's border do not fetch the (black) background;
+* :func:`bake_lightmaps` — the light of every texel from a finished :class:`BakeResult`:
+  direct light (Blender lights and emitting surfaces) gathered per texel with shadow rays, so
+  shadows are as sharp as the texels, plus the indirect light interpolated from the radiosity
+  solution's final gather.
 
 Pixel coordinates: ``uv × (width, height)``; texel ``(x, y)`` covers ``[x, x+1) × [y, y+1)`` and
 its centre is ``(x + ½, y + ½)``, as Blender samples images.
 """
 from dataclasses import dataclass
-from typing import List, Sequence
+import time
+from typing import Callable, List, Optional, Sequence
 
 import numpy as np
 
-from .errors import InvalidSettingsError
+from .errors import BakeCancelled, InvalidSettingsError
+from .formfactor import point_polygon_form_factor, sample_polygons, stratified_unit_square
+from .lights import direct_irradiance
+from .raycast import RayCaster
+from .solver import gather
+from .tolerances import TOLERANCES
 
 #: Charts are cut when their boundary is longer than this many texels. Why: xatlas' chart growth
 #: is super-linear in chart size (blender-notes: a smooth 50k-triangle surface took 55 s as one
@@ -27,6 +37,9 @@ _MAX_BOUNDARY_TEXELS = 2048.0
 #: covered by it. Why: a centre exactly on a shared edge must belong to one of the two triangles,
 #: and float32 UVs put it a hair outside both.
 _EDGE_EPSILON = 1e-7
+#: A texel claimed by a second triangle whose barycentrics all exceed this lies inside both:
+#: the UVs overlap (not a centre on a shared edge).
+_OVERLAP_MARGIN = 1e-3
 
 
 @dataclass(frozen=True)
@@ -110,12 +123,14 @@ class Texels:
     x, y : (n,) int64 — texel column and row
     triangle : (n,) int64 — the triangle covering the centre
     bary : (n, 3) float64 — the centre's barycentric coordinates in that triangle
+    overlapping : int — texels whose centre lay well inside two triangles (overlapping UVs)
     """
 
     x: np.ndarray
     y: np.ndarray
     triangle: np.ndarray
     bary: np.ndarray
+    overlapping: int = 0
 
     def mask(self, width: int, height: int) -> np.ndarray:
         """(height, width) bool: covered texels."""
@@ -185,9 +200,12 @@ def rasterize(pixels: np.ndarray, width: int, height: int, chunk: int = 1 << 22)
     pick = np.lexsort((-score, key))
     first = np.ones(len(pick), bool)
     first[1:] = key[pick][1:] != key[pick][:-1]
+    # Overlapping UVs: a later claim on the same texel from well inside another triangle.
+    inside_both = ~first & (score[pick] > _OVERLAP_MARGIN)
     pick = pick[first]
     return Texels(x[pick], y[pick], t[pick], np.clip(bary[pick], 0.0, 1.0)
-                  / np.clip(bary[pick], 0.0, 1.0).sum(axis=1, keepdims=True))
+                  / np.clip(bary[pick], 0.0, 1.0).sum(axis=1, keepdims=True),
+                  int(inside_both.sum()))
 
 
 def dilate(image: np.ndarray, mask: np.ndarray, texels: int) -> np.ndarray:
@@ -215,4 +233,339 @@ def dilate(image: np.ndarray, mask: np.ndarray, texels: int) -> np.ndarray:
             break
         out[grow] = acc[grow] / cnt[grow, None]
         filled |= grow
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Baking texels
+# --------------------------------------------------------------------------------------------
+
+#: Texels lit in one batch (bounds the memory of their rays: texels × sub-samples × samples).
+_TEXEL_CHUNK = 1 << 15
+#: Tangent probes per texel for samples lying behind a wall or inside an object.
+_PROBES = 8
+#: Probe length in texel sizes: the texel's footprint, corner to centre, and a little more.
+_PROBE_REACH = 0.75
+
+
+def face_triangles(geometry, faces):
+    """Triangles of ``faces`` of a Geometry as (face (T,), corner (T, 3)): a quad gives its
+    (0, 1, 2) and (0, 2, 3) halves, a triangle itself — the split Blender and Embree use."""
+    faces = np.asarray(faces, np.int64)
+    quad = geometry.faces[faces, 3] >= 0
+    tri_face = np.concatenate([faces, faces[quad]])
+    tri_corner = np.concatenate([np.tile([0, 1, 2], (len(faces), 1)),
+                                 np.tile([0, 2, 3], (int(quad.sum()), 1))])
+    order = np.argsort(tri_face, kind="stable")
+    return tri_face[order], tri_corner[order]
+
+
+@dataclass(frozen=True)
+class LightmapTarget:
+    """Triangles baked into one atlas image.
+
+    Attributes
+    ----------
+    face : (T,) int64 — the face of the result's scene each triangle lies in
+    corner : (T, 3) int64 — the face's corners (0–3) at the triangle's corners
+    uv : (T, 3, 2) float64 — lightmap UV of each triangle corner, in [0, 1]
+    width, height : int — texels
+    """
+
+    face: np.ndarray
+    corner: np.ndarray
+    uv: np.ndarray
+    width: int
+    height: int
+
+
+def unwrap_objects(geometry, objects, settings, density_scale=None):
+    """One xatlas atlas for the faces of ``objects`` (indices into ``geometry.object_names``).
+
+    density_scale : (len(objects),) float or None — per-object multiplier of
+        ``settings.lightmap_density`` (a per-object resolution override)
+
+    Returns (LightmapTarget, tri_object (T,) int64 — the object of each triangle).
+    """
+    faces_l, corner_l, meshes, owner = [], [], [], []
+    for j, k in enumerate(objects):
+        faces = np.flatnonzero(geometry.face_object == k)
+        face, corner = face_triangles(geometry, faces)
+        vid = geometry.faces[face[:, None], corner]                          # (T, 3) global
+        used, local = np.unique(vid, return_inverse=True)
+        scale = 1.0 if density_scale is None else float(density_scale[j])
+        meshes.append((geometry.vertices[used] * scale, local.reshape(-1, 3)))
+        faces_l.append(face)
+        corner_l.append(corner)
+        owner.append(np.full(len(face), k, np.int64))
+    atlas = unwrap(meshes, settings.lightmap_density, settings.lightmap_padding,
+                   settings.lightmap_max_size)
+    target = LightmapTarget(np.concatenate(faces_l), np.concatenate(corner_l),
+                            np.concatenate(atlas.uv), atlas.width, atlas.height)
+    return target, np.concatenate(owner)
+
+
+@dataclass(frozen=True)
+class Lightmap:
+    """One baked atlas image.
+
+    Attributes
+    ----------
+    image : (H, W, 3) float32 — exitant radiance of the shown side (Cycles' COMBINED), dilated
+        into the padding; row 0 is the bottom (v = 0), as Blender stores pixels
+    mask : (H, W) bool — texels whose centre lies on a triangle (the rest is padding)
+    moved : int — texels whose sample lay behind a wall or inside an object and was moved out
+    overlapping : int — texels two triangles claimed (overlapping UVs: one of them is shown)
+    seconds : float
+    """
+
+    image: np.ndarray
+    mask: np.ndarray
+    moved: int
+    overlapping: int
+    seconds: float
+
+
+def _emitter_irradiance(h, points, normals, caster, offset, samples, rng):
+    """(n, 3) irradiance at oriented points from the emitting patches, each visible part
+    weighted by the analytic point-to-polygon form factor: E = π Le F × visible fraction."""
+    E = np.zeros((len(points), 3))
+    emitting = np.flatnonzero(h.patch_emission.max(axis=1) > 0)
+    eps = TOLERANCES.plane_epsilon * h.diagonal
+    origin = points + normals * offset
+    rotation = rng.random((len(points), 2))
+    for p in emitting:
+        poly = h.patch_polygon[p]
+        n_p = h.patch_normal[p]
+        front = (points - poly[0]) @ n_p > eps
+        behind = (poly @ normals.T).max(axis=0) - np.einsum("ij,ij->i", normals, points) > eps
+        idx = np.flatnonzero(front & behind)
+        if not len(idx):
+            continue
+        F = point_polygon_form_factor(points[idx], normals[idx],
+                                      np.broadcast_to(poly, (len(idx),) + poly.shape))
+        keep = F > 0
+        idx, F = idx[keep], F[keep]
+        if not len(idx):
+            continue
+        uv = (stratified_unit_square(samples, rng)[None] + rotation[idx][:, None]) % 1.0
+        tgt = sample_polygons(np.broadcast_to(poly, (len(idx),) + poly.shape),
+                              np.full(len(idx), bool(h.patch_is_quad[p])), uv)      # (k, s, 3)
+        org = np.repeat(origin[idx], samples, axis=0)
+        tgt = tgt.reshape(-1, 3)
+        d = org - tgt
+        dist = np.linalg.norm(d, axis=1, keepdims=True)
+        tgt = tgt + d * np.minimum(offset / np.maximum(dist, 1e-300), 0.5)
+        vis = caster.visible(org, tgt).reshape(len(idx), samples).mean(axis=1)
+        E[idx] += (np.pi * F * vis)[:, None] * h.patch_emission[p][None, :]
+    return E
+
+
+def _point_irradiance(result, points, normals, caster, settings, offset, samples, rng, rotation):
+    """(n, 3) direct irradiance at oriented points: Blender lights and emitting surfaces."""
+    scene, h = result.scene, result.hierarchy
+    E = _emitter_irradiance(h, points, normals, caster, offset, samples, rng)
+    if len(scene.lights):
+        E += direct_irradiance(scene.lights, points, normals, caster, offset, samples, rng,
+                               far=10.0 * h.diagonal, rotation=rotation)
+    return E
+
+
+def indirect_radiance(result, caster, settings, should_cancel=None, tol=TOLERANCES):
+    """(R, 3) the indirect part of every receiver's exitant radiance (light that bounced at
+    least once before reaching it), which texels interpolate while their direct light is their
+    own: the solution minus the receiver's emission and its first bounce — the Blender lights'
+    irradiance exactly as the solve used it, and the emitting patches' light gathered with the
+    solve's own form-factor rows (only emitters' rows: cheap)."""
+    h = result.hierarchy
+    E = result.direct_irradiance
+    if E is None:
+        E = np.zeros((h.n_receivers, 3))
+    first = gather(h, h.receiver_emission, np.arange(h.n_receivers), E, caster, settings,
+                   reached=result.solution.gathered, should_cancel=should_cancel, tol=tol)
+    return np.maximum(result.solution.receiver_radiance - first, 0.0)
+
+
+def _subsample_offsets(k, rng):
+    """(k, 2) stratified sub-texel offsets in [−½, ½)²."""
+    return stratified_unit_square(k, rng) - 0.5
+
+
+def _barycentric(pixels, points):
+    """Barycentric coordinates (n, 3) of pixel-space ``points`` (n, 2) in triangles (n, 3, 2)."""
+    p0 = pixels[:, 0]
+    e1, e2 = pixels[:, 1] - p0, pixels[:, 2] - p0
+    det = e1[:, 0] * e2[:, 1] - e2[:, 0] * e1[:, 1]
+    det = np.where(np.abs(det) > 1e-30, det, 1e-30)
+    d = points - p0
+    l1 = (d[:, 0] * e2[:, 1] - e2[:, 0] * d[:, 1]) / det
+    l2 = (e1[:, 0] * d[:, 1] - d[:, 0] * e1[:, 1]) / det
+    return np.stack([1 - l1 - l2, l1, l2], axis=1)
+
+
+def _into_triangle(bary):
+    """Barycentrics outside the triangle mirrored back in (as Cycles' bake does with jitter
+    that leaves the triangle), then clamped."""
+    b = np.where(bary < 0, -bary, bary)
+    b = np.clip(b, 0.0, None)
+    return b / np.maximum(b.sum(axis=1, keepdims=True), 1e-300)
+
+
+def _inset(points, centre, distance):
+    """``points`` (n, k, 3) moved ``distance`` towards ``centre`` (n, 1, 3) (at most halfway)."""
+    d = centre - points
+    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    return points + d * np.minimum(distance / np.maximum(n, 1e-300), 0.5)
+
+
+def _move_out(caster, tri_normal, points, normals, tangent_u, reach, offset):
+    """Sample points (n, 3) that lie behind a wall or inside an object, moved out.
+
+    From each point, probes run along the surface in ``_PROBES`` directions for ``reach`` (n,);
+    one that hits the back of a surface started where no light comes from (behind the wall,
+    inside the box standing on the floor). The point then moves through that surface, to the
+    nearest such hit, so the texel shows the light of the side the texel mostly lies on.
+
+    Returns (points (n, 3), moved (n,) bool).
+    """
+    n = len(points)
+    u = tangent_u
+    v = np.cross(normals, u)
+    ang = 2 * np.pi * (np.arange(_PROBES) + 0.5) / _PROBES
+    dirs = (np.cos(ang)[None, :, None] * u[:, None, :] + np.sin(ang)[None, :, None] * v[:, None, :])
+    org = np.repeat(points + normals * offset, _PROBES, axis=0)
+    prim, t = caster.intersect(org, dirs.reshape(-1, 3))
+    prim, t = prim.reshape(n, _PROBES), t.reshape(n, _PROBES)
+    hit = (prim >= 0) & (t < reach[:, None])
+    back = hit & (np.einsum("nkj,nkj->nk", dirs, tri_normal[np.maximum(prim, 0)]) > 0)
+    moved = back.any(axis=1)
+    if not moved.any():
+        return points, moved
+    tb = np.where(back, t, np.inf)
+    k = np.argmin(tb, axis=1)
+    sel = np.flatnonzero(moved)
+    step = (tb[sel, k[sel]] + 2 * offset)[:, None] * dirs[sel, k[sel]]
+    out = points.copy()
+    out[sel] = points[sel] + step
+    return out, moved
+
+
+def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
+                   progress: Optional[Callable[[float, str], None]] = None,
+                   should_cancel: Optional[Callable[[], bool]] = None,
+                   tol=TOLERANCES) -> List[Lightmap]:
+    """Light every texel of ``targets`` from a finished bake ``result``.
+
+    A texel's exitant radiance is the emission of its face, plus the reflection (and, on
+    translucent faces, the transmission) of the direct light at its own sample points —
+    Blender lights and emitting surfaces, with shadow rays, at ``settings.lightmap_supersampling``
+    points jittered over the texel — plus the indirect light interpolated from the solution's
+    final gather at the element corners. Samples behind a wall or inside an object are moved out
+    first (see :func:`_move_out`).
+
+    Returns one :class:`Lightmap` per target. Raises BakeCancelled when ``should_cancel`` says so.
+    """
+    t0 = time.perf_counter()
+    scene, h = result.scene, result.hierarchy
+    tris, _ = h.grid.triangles()
+    caster = RayCaster(tris, settings.threads)
+    tri_n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    tri_n /= np.maximum(np.linalg.norm(tri_n, axis=1, keepdims=True), 1e-300)
+    offset = tol.ray_offset * h.diagonal
+    rng = np.random.default_rng(settings.seed + 11)
+    geo = scene.geometry
+    corners = geo.corners()
+    normal, _ = geo.face_normals_and_areas()
+    rho = scene.materials.reflectance[geo.face_material]
+    tau = scene.materials.transmittance[geo.face_material]
+    emission = scene.materials.emission[geo.face_material]
+    nv = np.where(geo.faces[:, 3] >= 0, 4, 3)
+    face_centre = corners.sum(axis=1) - np.where(nv == 3, 1, 0)[:, None] * corners[:, 0]
+    face_centre /= nv[:, None]
+    k = int(settings.lightmap_supersampling)
+    per_sample = max(1, -(-int(settings.light_samples) // k))
+    total = 0
+    texel_sets = []
+    for tgt in targets:
+        px = np.asarray(tgt.uv, np.float64) * np.array([tgt.width, tgt.height], np.float64)
+        texel_sets.append((px, rasterize(px, tgt.width, tgt.height)))
+        total += len(texel_sets[-1][1].x)
+    done = 0
+
+    def report(message):
+        if progress is not None:
+            progress(0.1 + 0.9 * done / max(total, 1), message)
+
+    out = []
+    try:
+        if progress is not None:
+            progress(0.0, "lightmap: gathering the indirect light")
+        L_ind = indirect_radiance(result, caster, settings, should_cancel, tol)
+        reached = result.solution.gathered
+        for tgt, (px, tex) in zip(targets, texel_sets):
+            tface = np.asarray(tgt.face, np.int64)
+            world = corners[tface[:, None], np.asarray(tgt.corner, np.int64)]      # (T, 3, 3)
+            e1, e2 = world[:, 1] - world[:, 0], world[:, 2] - world[:, 0]
+            w_area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
+            p1, p2 = px[:, 1] - px[:, 0], px[:, 2] - px[:, 0]
+            t_area = 0.5 * np.abs(p1[:, 0] * p2[:, 1] - p1[:, 1] * p2[:, 0])
+            texel_size = np.sqrt(w_area / np.maximum(t_area, 1e-300))
+            n_tex = len(tex.x)
+            radiance = np.zeros((n_tex, 3))
+            moved_total = 0
+            for a in range(0, n_tex, _TEXEL_CHUNK):
+                if should_cancel is not None and should_cancel():
+                    raise BakeCancelled("Bake cancelled; nothing was written")
+                b = min(a + _TEXEL_CHUNK, n_tex)
+                tri = tex.triangle[a:b]
+                face = tface[tri]
+                side = result.shown_side(face)
+                sign = (1 - 2 * side)[:, None].astype(np.float64)
+                nrm = normal[face] * sign
+                centre = np.einsum("nk,nkj->nj", tex.bary[a:b], world[tri])
+                # Sub-texel sample points, mirrored into the triangle.
+                offs = _subsample_offsets(k, rng)
+                cx = np.stack([tex.x[a:b] + 0.5, tex.y[a:b] + 0.5], axis=1)
+                sub = (cx[:, None, :] + offs[None]).reshape(-1, 2)
+                tri_k = np.repeat(tri, k)
+                bary = _into_triangle(_barycentric(px[tri_k], sub))
+                pts = np.einsum("nk,nkj->nj", bary, world[tri_k]).reshape(b - a, k, 3)
+                # Off the face's border by a few ray offsets: a point on a room's edge would
+                # probe and shadow-test from inside the neighbouring wall.
+                pts = _inset(pts, face_centre[face][:, None, :], 4 * offset)
+                centre = _inset(centre[:, None, :], face_centre[face][:, None, :], 4 * offset)[:, 0]
+                # Samples behind a wall / inside an object: move the texel's points out together.
+                tangent = e1[tri] / np.maximum(np.linalg.norm(e1[tri], axis=1, keepdims=True), 1e-300)
+                moved_c, moved = _move_out(caster, tri_n, centre, nrm, tangent,
+                                           _PROBE_REACH * texel_size[tri], offset)
+                pts = pts + (moved_c - centre)[:, None, :]
+                moved_total += int(moved.sum())
+                P = pts.reshape(-1, 3)
+                N = np.repeat(nrm, k, axis=0)
+                rot = rng.random((len(P), 2))
+                E = _point_irradiance(result, P, N, caster, settings, offset, per_sample, rng,
+                                      rot).reshape(b - a, k, 3).mean(axis=1)
+                fl = face
+                L = emission[fl] + rho[fl] * E / np.pi
+                trans = np.flatnonzero(tau[fl].max(axis=1) > 0)
+                if len(trans):   # translucent faces also pass on the other side's direct light
+                    Pt = pts[trans].reshape(-1, 3)
+                    Nt = -np.repeat(nrm[trans], k, axis=0)
+                    Et = _point_irradiance(result, Pt, Nt, caster, settings, offset, per_sample,
+                                           rng, rng.random((len(Pt), 2)))
+                    L[trans] += tau[fl[trans]] * Et.reshape(len(trans), k, 3).mean(axis=1) / np.pi
+                L += result.values_at(face, centre, L_ind, reached)
+                radiance[a:b] = L
+                done += b - a
+                report(f"lightmap {len(out) + 1}/{len(targets)}: {done}/{total} texels")
+            image = np.zeros((tgt.height, tgt.width, 3))
+            image[tex.y, tex.x] = radiance
+            mask = tex.mask(tgt.width, tgt.height)
+            image = dilate(image, mask, max(int(settings.lightmap_padding), 2) + 2)
+            if not np.isfinite(image).all():   # never write NaN: a bug, not bad input
+                raise FloatingPointError("Non-finite lightmap texel computed; nothing was written")
+            out.append(Lightmap(image.astype(np.float32), mask, moved_total,
+                                int(tex.overlapping), time.perf_counter() - t0))
+    finally:
+        caster.close()
     return out

@@ -64,7 +64,15 @@ def area_light_area(lights, i):
     return a * (np.pi / 4 if lights.shape[i] in (DISK, ELLIPSE) else 1.0)
 
 
-def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far):
+def _rotated(uv, idx, rotation):
+    """(len(idx), s, 2) light-sample points: the shared stratified pattern ``uv`` (s, 2), shifted
+    per point by ``rotation`` (r, 2) modulo 1 (Cranley–Patterson), or the same for all."""
+    if rotation is None:
+        return np.broadcast_to(uv, (len(idx),) + uv.shape)
+    return (uv[None] + rotation[idx][:, None, :]) % 1.0
+
+
+def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far, rotation=None):
     """Irradiance from every Blender light at oriented points.
 
     Parameters
@@ -77,6 +85,11 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
     samples : int — shadow rays per point for lights with a size
     rng : numpy Generator
     far : float — a length beyond the scene, for sun rays
+    rotation : (r, 2) float64 in [0, 1) or None — a per-point shift of the stratified light
+        samples. Without it every point samples a light at the same places, which is smooth
+        from point to point (receivers interpolated over elements); with it neighbouring points
+        sample differently, so a penumbra made of many points (lightmap texels) shows noise
+        that averages out instead of contour bands.
 
     Returns
     -------
@@ -102,11 +115,11 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
                 continue
             if lights.radius[i] > 0:
                 n_s = samples
-                uv = stratified_unit_square(n_s, rng)
-                disk = _disk_samples(uv) * lights.radius[i]
+                uv = _rotated(stratified_unit_square(n_s, rng), idx, rotation)
+                disk = _disk_samples(uv.reshape(-1, 2)).reshape(len(idx), n_s, 2) * lights.radius[i]
                 dirs = w[idx] / d[idx, None]
                 u, v = _orthonormal(dirs)
-                tgt = (lights.position[i] + disk[None, :, 0:1] * u[:, None] + disk[None, :, 1:2] * v[:, None])
+                tgt = (lights.position[i] + disk[:, :, 0:1] * u[:, None] + disk[:, :, 1:2] * v[:, None])
             else:
                 n_s = 1
                 tgt = np.broadcast_to(lights.position[i], (len(idx), 1, 3))
@@ -124,15 +137,15 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
             half = lights.radius[i] / 2
             if half > 0:
                 n_s = samples
-                uv = stratified_unit_square(n_s, rng)
-                disk = _disk_samples(uv) * np.tan(half)
+                uv = _rotated(stratified_unit_square(n_s, rng), idx, rotation)
+                disk = _disk_samples(uv.reshape(-1, 2)).reshape(len(idx), n_s, 2) * np.tan(half)
                 u, v = _orthonormal(to_sun[None, :])
-                dirs = to_sun[None, :] + disk[:, 0:1] * u + disk[:, 1:2] * v
-                dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+                dirs = to_sun[None, None, :] + disk[..., 0:1] * u + disk[..., 1:2] * v
+                dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
             else:
                 n_s = 1
-                dirs = to_sun[None, :]
-            tgt = origin[idx][:, None, :] + far * dirs[None, :, :]
+                dirs = np.broadcast_to(to_sun, (len(idx), 1, 3))
+            tgt = origin[idx][:, None, :] + far * dirs
             org = np.repeat(origin[idx], n_s, axis=0)
             vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), n_s).mean(axis=1)
             E[idx] += (cos_r[idx] * vis)[:, None] * lights.power[i][None, :]
@@ -152,16 +165,16 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
             idx, F = idx[sel], F[sel]
             if len(idx) == 0:
                 continue
-            uv = stratified_unit_square(samples, rng)
+            uv = _rotated(stratified_unit_square(samples, rng), idx, rotation)
             if lights.shape[i] in (DISK, ELLIPSE):
-                st = _disk_samples(uv) * 0.5
+                st = _disk_samples(uv.reshape(-1, 2)).reshape(uv.shape) * 0.5
             else:
                 st = uv - 0.5
-            tgt = (lights.position[i] + st[:, 0:1] * lights.axis_u[i] * lights.size_u[i]
-                   + st[:, 1:2] * lights.axis_v[i] * lights.size_v[i])
+            tgt = (lights.position[i] + st[..., 0:1] * lights.axis_u[i] * lights.size_u[i]
+                   + st[..., 1:2] * lights.axis_v[i] * lights.size_v[i])
             tgt = tgt + lights.direction[i] * offset
             org = np.repeat(origin[idx], samples, axis=0)
-            vis = caster.visible(org, np.tile(tgt, (len(idx), 1))).reshape(len(idx), samples).mean(axis=1)
+            vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), samples).mean(axis=1)
             radiance = lights.power[i] / (np.pi * area)
             E[idx] += (np.pi * F * vis)[:, None] * radiance[None, :]
     return E

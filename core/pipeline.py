@@ -49,6 +49,9 @@ class BakeReport:
     #: escaped_w, discretization_w, unshot_w, and balance_error = |emitted − absorbed − escaped −
     #: discretization − unshot| / emitted (see solver.EnergyBalance).
     energy: Dict[str, float] = None
+    #: Lightmap images written (filled in by the Blender side) and texels baked.
+    lightmaps: Tuple[str, ...] = ()
+    lightmap_texels: int = 0
 
     def as_dict(self) -> dict:
         """Plain data (for JSON, the UI and scripts)."""
@@ -60,7 +63,8 @@ class BakeReport:
                 "warnings": list(self.warnings), "objects": list(self.objects),
                 "rays_skipped": self.rays_skipped, "element_levels": list(self.element_levels),
                 "solver": self.solver, "iterations": self.iterations,
-                "error_estimate": self.error_estimate, "energy": dict(self.energy or {})}
+                "error_estimate": self.error_estimate, "energy": dict(self.energy or {}),
+                "lightmaps": list(self.lightmaps), "lightmap_texels": self.lightmap_texels}
 
     @property
     def total_seconds(self) -> float:
@@ -104,6 +108,9 @@ class BakeResult:
     #: whether the face is that one's flipped twin. None: the identity.
     face_map: Optional[np.ndarray] = None
     face_flip: Optional[np.ndarray] = None
+    #: (R, 3) float64 — the Blender lights' direct irradiance at every receiver of
+    #: :attr:`hierarchy`, as the solve used it (None: no lights).
+    direct_irradiance: Optional[np.ndarray] = None
 
     def hierarchy_face(self, face):
         """(hierarchy face (k,), flipped (k,)) for faces of :attr:`scene`."""
@@ -117,6 +124,16 @@ class BakeResult:
         ``face`` (k,) of :attr:`scene` (the validated scene: validation may split warped quads and
         so renumber faces): interpolated over the element holding each point (zero off the face).
         """
+        return self.values_at(face, points, self.solution.receiver_radiance)
+
+    def values_at(self, face, points, values, reached=None):
+        """Per-receiver ``values`` (R, c) of the shown side interpolated at world ``points``
+        (k, 3) on faces ``face`` (k,) of :attr:`scene` → (k, c); zero off the face.
+
+        reached : (R,) bool or None — where given, the element's corners that are False (no
+        light ever reached them: under an object standing on the face) are left out of the
+        interpolation wherever another corner of the element is True.
+        """
         h = self.hierarchy
         face = np.asarray(face, np.int64)
         side = self.face_side[face].astype(np.int64)
@@ -124,8 +141,20 @@ class BakeResult:
         side = side ^ flip.astype(np.int64)
         elem, wts = h.locate(face, h.grid.world_to_lattice(face, np.asarray(points, np.float64)))
         e = np.maximum(elem, 0) + side * (h.n_elements // 2)
-        vals = np.einsum("kc,kcj->kj", wts, self.solution.receiver_radiance[h.element_vertices[e]])
+        corner = h.element_vertices[e]
+        if reached is not None:
+            live = wts * reached[corner]
+            total = live.sum(axis=1, keepdims=True)
+            wts = np.where(total > 0, live / np.where(total > 0, total, 1.0), wts)
+        vals = np.einsum("kc,kcj->kj", wts, values[corner])
         return np.where((elem >= 0)[:, None], vals, 0.0)
+
+    def shown_side(self, face):
+        """(k,) int64: the hierarchy side (0 along the normal) that faces ``face`` of
+        :attr:`scene` show, after coincident faces are mapped to the one that took part."""
+        face = np.asarray(face, np.int64)
+        _, flip = self.hierarchy_face(face)
+        return self.face_side[face].astype(np.int64) ^ flip.astype(np.int64)
 
 
 #: Warn when more than this share of the emitted power is lost to discretisation.
@@ -485,4 +514,4 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
                      energy=_energy_dict(sol.energy))
     log.info("bake: %s", rep.summary())
     report(1.0, "done")
-    return BakeResult(scene, h, sol, corner, side, rep, face_map, face_flip)
+    return BakeResult(scene, h, sol, corner, side, rep, face_map, face_flip, E_direct)

@@ -87,6 +87,17 @@ class BakeSettings:
         Assert invariants (non-negative, finite form factors, unshot power never rising).
     threads : int
         Worker threads for ray casting (embreex releases the GIL). 0 = all cores.
+    lightmap_density : float
+        Lightmap texels per metre (scene unit) of surface.
+    lightmap_padding : int
+        Texels between lightmap charts (filled by dilation, so bilinear filtering and mip-maps
+        never fetch the background).
+    lightmap_supersampling : int
+        Sample points per texel, jittered over its footprint (Cycles' bake anti-aliases the same
+        way); a texel's shadow rays are shared among them.
+    lightmap_max_size : int
+        Largest lightmap side in texels; a bake that needs more is refused with the density that
+        fits.
     """
 
     element_size: Optional[float] = None
@@ -114,6 +125,10 @@ class BakeSettings:
     seed: int = 0
     strict: bool = False
     threads: int = 0
+    lightmap_density: float = 32.0
+    lightmap_padding: int = 2
+    lightmap_supersampling: int = 4
+    lightmap_max_size: int = 8192
 
     def __post_init__(self):
         def bad(name, why):
@@ -150,6 +165,14 @@ class BakeSettings:
             bad("matrix_budget_mb", "must be zero or positive")
         if self.threads < 0:
             bad("threads", "must be 0 (all cores) or positive")
+        if not (self.lightmap_density > 0 and self.lightmap_density < float("inf")):
+            bad("lightmap_density", "must be a positive number of texels per metre")
+        if int(self.lightmap_padding) < 1:
+            bad("lightmap_padding", "must be at least 1 texel")
+        if int(self.lightmap_supersampling) < 1:
+            bad("lightmap_supersampling", "must be at least 1")
+        if not 16 <= int(self.lightmap_max_size) <= 65536:
+            bad("lightmap_max_size", "must lie between 16 and 65536 texels")
 
     @classmethod
     def from_kwargs(cls, **kwargs) -> "BakeSettings":

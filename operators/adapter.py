@@ -631,7 +631,7 @@ def clear(scene):
 
     Returns the number of datablocks cleaned.
     """
-    cleaned = 0
+    cleaned = clear_lightmaps(scene)
     coll = bpy.data.collections.get(RESULT_COLLECTION)
     for obj in list(scene.objects):
         if TAG in obj and obj[TAG].get("created"):
@@ -685,4 +685,390 @@ def clear(scene):
                 prev.is_active_output = True
         del mat[TAG]
         cleaned += 1
+    return cleaned
+
+
+# --------------------------------------------------------------------------------------------
+# Lightmaps
+# --------------------------------------------------------------------------------------------
+
+#: The lightmap UV layer a bake creates unless the user names one of theirs.
+LIGHTMAP_UV = "RadiosityLightmap"
+#: Blender's limit on UV maps per mesh.
+_MAX_UV_LAYERS = 8
+#: Folder beside the .blend that saved lightmaps go to.
+LIGHTMAP_FOLDER = "lightmaps"
+
+
+class LightmapGroup:
+    """Objects baked into one atlas image, and where its UVs come from.
+
+    Attributes
+    ----------
+    objects : list of (object_index, bpy.types.Object)
+    image_name : str
+    source : "XATLAS" (unwrap now), "REUSE" (our layer is current) or "USER" (the user's layer)
+    key : str — hash of the group's geometry and lightmap settings (for reuse on re-bake)
+    width, height : int — known for REUSE and USER
+    """
+
+    def __init__(self, objects, image_name, source, key, width=0, height=0):
+        self.objects = objects
+        self.image_name = image_name
+        self.source = source
+        self.key = key
+        self.width = width
+        self.height = height
+
+
+def _object_density(obj, settings):
+    """Texels per metre for one object: its 'radiosity_lightmap_density' custom property
+    (a per-object resolution override), else the bake's."""
+    value = obj.get("radiosity_lightmap_density")
+    try:
+        value = float(value) if value is not None else 0.0
+    except (TypeError, ValueError):
+        value = 0.0
+    return value if value > 0 else settings.lightmap_density
+
+
+def _group_key(scene, members, settings):
+    """A hash of what the lightmap layout depends on: the members' world triangles, densities,
+    padding and size limit."""
+    import hashlib
+
+    geo = scene.geometry
+    digest = hashlib.sha1()
+    digest.update(repr((settings.lightmap_padding, settings.lightmap_max_size)).encode())
+    for k, obj in members:
+        faces = np.flatnonzero(geo.face_object == k)
+        digest.update(obj.name.encode())
+        digest.update(repr(_object_density(obj, settings)).encode())
+        digest.update(np.ascontiguousarray(geo.faces[faces] - geo.faces[faces].min(initial=0)).tobytes())
+        digest.update(np.ascontiguousarray(geo.face_loops[faces]).tobytes())
+        digest.update(np.ascontiguousarray(geo.corners()[faces], np.float32).tobytes())
+    return digest.hexdigest()
+
+
+def plan_lightmaps(export, settings, uv_name, shared):
+    """Check the targets can take a lightmap and decide each group's UV source — before
+    anything is baked or written.
+
+    Raises RadiosityError naming the object when a lightmap cannot be written: a mesh shared by
+    several objects, a linked mesh, a name clash with an attribute, no room for another UV map.
+    """
+    by_mesh = {}
+    for _, obj in export.targets:
+        mesh = obj.data
+        if mesh.library is not None:
+            raise RadiosityError(f"Object '{obj.name}': its mesh '{mesh.name}' is linked from a "
+                                 "library and cannot take a lightmap; make it local")
+        if mesh.name in by_mesh:
+            raise RadiosityError(
+                f"Objects '{by_mesh[mesh.name]}' and '{obj.name}' share mesh '{mesh.name}': a "
+                "lightmap needs its own UVs per object; make them single user (Object › "
+                "Relations › Make Single User) or bake only one of them")
+        by_mesh[mesh.name] = obj.name
+        layer = mesh.uv_layers.get(uv_name)
+        if layer is None:
+            if uv_name in mesh.attributes:
+                raise RadiosityError(
+                    f"Object '{obj.name}': mesh '{mesh.name}' has an attribute named "
+                    f"'{uv_name}'; choose another lightmap UV map name. Nothing was baked")
+            if len(mesh.uv_layers) >= _MAX_UV_LAYERS:
+                raise RadiosityError(
+                    f"Object '{obj.name}': mesh '{mesh.name}' already has {_MAX_UV_LAYERS} UV "
+                    "maps, the most Blender allows; remove one or name one of them as the "
+                    "lightmap UV map. Nothing was baked")
+    geo = export.scene.geometry
+    _, areas = geo.face_normals_and_areas()
+    area_of = np.bincount(geo.face_object, areas, minlength=len(geo.object_names))
+    need = [(obj, area_of[k] * _object_density(obj, settings) ** 2) for k, obj in export.targets]
+    pools = [need] if shared else [[n] for n in need]
+    for pool in pools:
+        side = np.sqrt(sum(t for _, t in pool))
+        if side > settings.lightmap_max_size:
+            who = (f"Object '{pool[0][0].name}'" if len(pool) == 1
+                   else f"The {len(pool)} objects' shared lightmap")
+            raise RadiosityError(
+                f"{who} needs a lightmap of at least {side:.0f} texels on a side at "
+                f"{settings.lightmap_density:g} texels/m (at most {settings.lightmap_max_size}); "
+                "lower the Lightmap Density, or bake objects into separate lightmaps. Nothing "
+                "was baked")
+    if shared:
+        parts = [("RB Lightmap", list(export.targets))]
+    else:
+        parts = [(f"RB Lightmap {obj.name}", [(k, obj)]) for k, obj in export.targets]
+    groups = []
+    for image_name, members in parts:
+        key = _group_key(export.scene, members, settings)
+        sources = set()
+        width = height = 0
+        for _, obj in members:
+            mesh = obj.data
+            tag = mesh.get(TAG, {})
+            lm = dict(tag.get("lightmap", {})) if tag else {}
+            if uv_name in mesh.uv_layers and lm.get("uv") != uv_name:
+                sources.add("USER")
+            elif uv_name in mesh.uv_layers and lm.get("key") == key:
+                sources.add("REUSE")
+                width, height = int(lm.get("width", 0)), int(lm.get("height", 0))
+            else:
+                sources.add("XATLAS")
+        if "USER" in sources and len(sources) > 1:
+            names = ", ".join(f"'{o.name}'" for _, o in members)
+            raise RadiosityError(f"Objects {names} share one lightmap, but only some have a UV "
+                                 f"map named '{uv_name}'; give all of them one or none")
+        source = "USER" if "USER" in sources else ("XATLAS" if "XATLAS" in sources else "REUSE")
+        groups.append(LightmapGroup(members, image_name, source, key, width, height))
+    return groups
+
+
+def _loop_uvs(mesh, uv_name):
+    layer = mesh.uv_layers[uv_name]
+    uv = np.zeros(len(mesh.loops) * 2, np.float32)
+    layer.data.foreach_get("uv", uv)
+    return uv.reshape(-1, 2).astype(np.float64)
+
+
+def lightmap_targets(export, result, groups, settings, uv_name):
+    """One core LightmapTarget per group: xatlas UVs, or the layer's (ours or the user's).
+
+    Returns (targets, notes).
+    """
+    from ..core.lightmap import LightmapTarget, face_triangles, unwrap_objects
+
+    geo = result.scene.geometry
+    targets, notes = [], []
+    for g in groups:
+        ks = [k for k, _ in g.objects]
+        if g.source == "XATLAS":
+            scale = [_object_density(o, settings) / settings.lightmap_density for _, o in g.objects]
+            target, _ = unwrap_objects(geo, ks, settings, density_scale=scale)
+            g.width, g.height = target.width, target.height
+            targets.append(target)
+            continue
+        faces_l, corner_l, uv_l, area_w, area_uv = [], [], [], 0.0, 0.0
+        for k, obj in g.objects:
+            face, corner = face_triangles(geo, np.flatnonzero(geo.face_object == k))
+            loops = geo.face_loops[face[:, None], corner]
+            uv = _loop_uvs(obj.data, uv_name)[loops]                        # (T, 3, 2)
+            faces_l.append(face)
+            corner_l.append(corner)
+            uv_l.append(uv)
+            w = geo.corners()[face[:, None], corner]
+            area_w += 0.5 * np.linalg.norm(np.cross(w[:, 1] - w[:, 0], w[:, 2] - w[:, 0]), axis=1).sum() \
+                * (_object_density(obj, settings) / settings.lightmap_density) ** 2
+            e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+            area_uv += 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
+            outside = int(((uv < 0) | (uv > 1)).any(axis=(1, 2)).sum())
+            if outside:
+                notes.append(f"Object '{obj.name}': {outside} triangle(s) of UV map '{uv_name}' "
+                             "lie outside the 0–1 square and get no lightmap texels")
+        if g.source == "USER" or not (g.width and g.height):
+            # The user's layout at the requested density: side² · uv area = world area · density².
+            side = settings.lightmap_density * np.sqrt(area_w / max(area_uv, 1e-12))
+            side = int(min(max(16, 2 ** int(np.ceil(np.log2(max(side, 16))))), settings.lightmap_max_size))
+            g.width = g.height = side
+        targets.append(LightmapTarget(np.concatenate(faces_l), np.concatenate(corner_l),
+                                      np.concatenate(uv_l), g.width, g.height))
+    return targets, notes
+
+
+def _write_uv_layer(mesh, uv_name, loops, uv):
+    layer = mesh.uv_layers.get(uv_name)
+    if layer is None:
+        layer = mesh.uv_layers.new(name=uv_name, do_init=False)
+        if layer is None or layer.name != uv_name:
+            raise RadiosityError(f"Mesh '{mesh.name}': could not add UV map '{uv_name}'")
+    data = np.zeros((len(mesh.loops), 2), np.float32)
+    ok = loops >= 0
+    data[loops[ok]] = uv[ok]
+    layer.data.foreach_set("uv", data.ravel())
+
+
+def _safe_filename(name):
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def write_lightmaps(export, result, groups, targets, lightmaps, uv_name, save):
+    """Write the UV layers (where xatlas made them), the images (packed, or saved as OpenEXR
+    beside the .blend) and the tags Clear and re-bakes read.
+
+    save : "PACK" or "EXR". Returns (images, notes).
+    """
+    import os
+
+    notes = []
+    if save == "EXR" and not bpy.data.filepath:
+        notes.append("The .blend is not saved yet, so the lightmaps were packed into it instead "
+                     "of saved beside it as OpenEXR")
+        save = "PACK"
+    images = []
+    geo = result.scene.geometry
+    for g, target, lm in zip(groups, targets, lightmaps):
+        if g.source == "XATLAS":
+            for k, obj in g.objects:
+                sel = np.flatnonzero(geo.face_object[target.face] == k)
+                loops = geo.face_loops[target.face[sel][:, None], target.corner[sel]]
+                _write_uv_layer(obj.data, uv_name, loops, target.uv[sel])
+        image = bpy.data.images.get(g.image_name)
+        if image is not None and (image.get(TAG) is None or tuple(image.size) != (g.width, g.height)):
+            if image.get(TAG) is None:
+                raise RadiosityError(f"An image named '{g.image_name}' exists that Radiosity "
+                                     "Baker did not create; rename it. Nothing was written")
+            bpy.data.images.remove(image)
+            image = None
+        if image is None:
+            image = bpy.data.images.new(g.image_name, g.width, g.height, alpha=False,
+                                        float_buffer=True)
+            image[TAG] = {"created": True}
+        image.colorspace_settings.name = "Non-Color"
+        rgba = np.ones((g.height, g.width, 4), np.float32)
+        rgba[..., :3] = lm.image
+        image.pixels.foreach_set(rgba.ravel())
+        if save == "EXR":
+            folder = bpy.path.abspath("//" + LIGHTMAP_FOLDER)
+            os.makedirs(folder, exist_ok=True)
+            path = os.path.join(folder, _safe_filename(g.image_name) + ".exr")
+            if image.packed_file is not None:
+                image.unpack(method="REMOVE")
+            image.filepath_raw = path
+            image.file_format = "OPEN_EXR"
+            image.save()
+            image.filepath = bpy.path.relpath(path)
+        else:
+            image.file_format = "OPEN_EXR"
+            image.pack()
+        image.update()
+        images.append(image)
+        for _, obj in g.objects:
+            mesh = obj.data
+            tag = dict(mesh.get(TAG, {}))
+            ours = g.source != "USER"
+            tag["lightmap"] = {"uv": uv_name if ours else "", "key": g.key, "image": image.name,
+                               "width": g.width, "height": g.height,
+                               "user_uv": "" if ours else uv_name}
+            mesh[TAG] = tag
+        if lm.overlapping:
+            notes.append(f"Lightmap '{g.image_name}': {lm.overlapping} texel(s) lie under two "
+                         "triangles (overlapping UVs); each shows one of them")
+    return images, notes
+
+
+def _lightmap_display_material(source, image, uv_name, obj_name):
+    """A copy of ``source`` (or a new material) whose active output shows the lightmap:
+    UV Map → Image Texture (linear, extend) → Emission."""
+    if source is not None:
+        mat = source.copy()
+        mat.name = f"{source.name} · {obj_name} lightmap"
+    else:
+        mat = bpy.data.materials.new(f"{obj_name} lightmap")
+    mat[TAG] = {"created": True}
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    tree = mat.node_tree
+    previous = _active_output(tree)
+    x = (previous.location.x if previous else 300) + 250
+    uv = tree.nodes.new("ShaderNodeUVMap")
+    uv.name = uv.label = NODE_PREFIX + "Lightmap UV"
+    uv.uv_map = uv_name
+    tex = tree.nodes.new("ShaderNodeTexImage")
+    tex.name = tex.label = NODE_PREFIX + "Lightmap"
+    tex.image = image
+    tex.interpolation = "Linear"
+    tex.extension = "EXTEND"
+    emit = tree.nodes.new("ShaderNodeEmission")
+    emit.name = emit.label = NODE_PREFIX + "Emission"
+    out = tree.nodes.new("ShaderNodeOutputMaterial")
+    out.name = out.label = NODE_PREFIX + "Output"
+    out.target = "ALL"
+    uv.location, tex.location = (x, 300), (x + 200, 300)
+    emit.location, out.location = (x + 500, 300), (x + 700, 300)
+    tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    tree.links.new(tex.outputs["Color"], emit.inputs["Color"])
+    tree.links.new(emit.outputs["Emission"], out.inputs["Surface"])
+    for node in tree.nodes:
+        if node.bl_idname == "ShaderNodeOutputMaterial":
+            node.is_active_output = node is out
+    out.is_active_output = True
+    return mat
+
+
+def hook_lightmap_materials(groups, images, uv_name):
+    """Show each object's lightmap in the viewport and renders without touching the user's
+    materials: every material slot of the object gets, at object level, a display copy of its
+    material (see :func:`_lightmap_display_material`). :func:`clear` puts the slots back and
+    removes the copies."""
+    for g, image in zip(groups, images):
+        layer = uv_name
+        for _, obj in g.objects:
+            tag = dict(obj.get(TAG, {}))
+            if "lightmap_slots" in tag:     # a re-bake: restore first, then hook anew
+                _restore_slots(obj)
+                tag = dict(obj.get(TAG, {}))
+            slots = []
+            if not obj.material_slots:
+                obj.data.materials.append(None)
+                obj.data[TAG] = dict(obj.data.get(TAG, {}), added_slot=True)
+            for slot in obj.material_slots:
+                original = slot.material
+                slots.append({"link": slot.link,
+                              "object_material": (slot.material.name if slot.link == "OBJECT"
+                                                  and slot.material else "")})
+                mat = _lightmap_display_material(original, image, layer, obj.name)
+                slot.link = "OBJECT"
+                slot.material = mat
+            tag["lightmap_slots"] = slots
+            obj[TAG] = tag
+
+
+def _restore_slots(obj):
+    tag = dict(obj.get(TAG, {}))
+    saved = tag.pop("lightmap_slots", None)
+    if saved is None:
+        return False
+    for slot, rec in zip(obj.material_slots, saved):
+        shown = slot.material if slot.link == "OBJECT" else None
+        slot.link = "OBJECT"
+        slot.material = bpy.data.materials.get(rec["object_material"]) if rec["object_material"] else None
+        slot.link = rec["link"]
+        if shown is not None and shown.get(TAG) is not None and shown.users == 0:
+            bpy.data.materials.remove(shown)
+    if tag:
+        obj[TAG] = tag
+    else:
+        del obj[TAG]
+    return True
+
+
+def clear_lightmaps(scene):
+    """Remove the lightmap UV layers, images and display materials bakes created, and restore
+    the material slots; returns the number of datablocks cleaned."""
+    cleaned = 0
+    for obj in scene.objects:
+        if obj.get(TAG) is not None and "lightmap_slots" in obj[TAG]:
+            _restore_slots(obj)
+            cleaned += 1
+        if obj.type != "MESH":
+            continue
+        mesh = obj.data
+        tag = mesh.get(TAG)
+        if tag is None or "lightmap" not in tag:
+            continue
+        tag = dict(tag)
+        lm = dict(tag.pop("lightmap"))
+        if lm.get("uv") and lm["uv"] in mesh.uv_layers:
+            mesh.uv_layers.remove(mesh.uv_layers[lm["uv"]])
+        if tag.pop("added_slot", False) and len(mesh.materials) and mesh.materials[-1] is None:
+            mesh.materials.pop(index=len(mesh.materials) - 1)
+        if tag:
+            mesh[TAG] = tag
+        else:
+            del mesh[TAG]
+        cleaned += 1
+    for image in list(bpy.data.images):
+        if image.get(TAG) is not None and image[TAG].get("created"):
+            bpy.data.images.remove(image)
+            cleaned += 1
     return cleaned

@@ -6,18 +6,24 @@ solved before anything is written, so an error leaves the .blend as it was.
 import dataclasses
 import json
 import logging
+import time
 
 import bpy
 
 from ..core import BakeSettings, bake_scene
 from ..core.errors import InvalidSettingsError
+from ..core.lightmap import bake_lightmaps
 from . import adapter
 
 log = logging.getLogger(__name__)
 
 #: Options that concern Blender output, not the engine.
 OUTPUT_OPTIONS = {"selected_only": False, "output": "ATTRIBUTE", "attribute_name": "Radiosity",
-                  "material_hookup": False}
+                  "material_hookup": False, "lightmap_uv": adapter.LIGHTMAP_UV,
+                  "lightmap_shared": False, "lightmap_save": "PACK"}
+#: What a bake writes: colour attributes, refined copies, lightmaps, or attributes and lightmaps.
+OUTPUTS = ("ATTRIBUTE", "REFINED_COPY", "LIGHTMAP", "BOTH")
+LIGHTMAP_SAVE = ("PACK", "EXR")
 
 
 def split_options(kwargs):
@@ -34,10 +40,14 @@ def split_options(kwargs):
         settings = settings.with_(**engine) if engine else settings
     else:
         settings = BakeSettings.from_kwargs(**engine)
-    if out["output"] not in ("ATTRIBUTE", "REFINED_COPY"):
-        raise InvalidSettingsError(f"output = {out['output']!r}: must be ATTRIBUTE or REFINED_COPY")
+    if out["output"] not in OUTPUTS:
+        raise InvalidSettingsError(f"output = {out['output']!r}: must be one of {', '.join(OUTPUTS)}")
     if not str(out["attribute_name"]).strip():
         raise InvalidSettingsError("attribute_name must not be empty")
+    if not str(out["lightmap_uv"]).strip():
+        raise InvalidSettingsError("lightmap_uv must not be empty")
+    if out["lightmap_save"] not in LIGHTMAP_SAVE:
+        raise InvalidSettingsError(f"lightmap_save = {out['lightmap_save']!r}: must be PACK or EXR")
     return settings, out
 
 
@@ -67,8 +77,11 @@ def bake(scene=None, progress=None, should_cancel=None, **kwargs):
     progress : callable(fraction, message) or None
     should_cancel : callable() -> bool or None
     **kwargs : BakeSettings fields (or ``settings=BakeSettings(...)``) and the output options
-        ``selected_only``, ``output`` ('ATTRIBUTE' or 'REFINED_COPY'), ``attribute_name``,
-        ``material_hookup``.
+        ``selected_only``, ``output`` ('ATTRIBUTE', 'REFINED_COPY', 'LIGHTMAP' or 'BOTH' —
+        attributes and lightmaps), ``attribute_name``, ``material_hookup`` (show the result in
+        the viewport and renders), ``lightmap_uv`` (the lightmap UV map: made with xatlas, or
+        the user's own if one of that name exists), ``lightmap_shared`` (one atlas image for
+        all objects), ``lightmap_save`` ('PACK' into the .blend or 'EXR' beside it).
 
     Raises
     ------
@@ -78,23 +91,55 @@ def bake(scene=None, progress=None, should_cancel=None, **kwargs):
     ctx = _Context(scene)
     export = adapter.export_scene(ctx, selected_only=out["selected_only"])
     refined = out["output"] == "REFINED_COPY"
+    lightmaps = out["output"] in ("LIGHTMAP", "BOTH")
+    attributes = out["output"] in ("ATTRIBUTE", "BOTH")
     if refined and not settings.element_output:
         settings = settings.with_(element_output=True)   # the copies show every element
-    adapter.check_writable(export, out["attribute_name"], refined)
-    result = bake_scene(export.scene, settings, progress=progress, should_cancel=should_cancel)
+    if attributes or refined:
+        adapter.check_writable(export, out["attribute_name"], refined)
+    groups = (adapter.plan_lightmaps(export, settings, out["lightmap_uv"], out["lightmap_shared"])
+              if lightmaps else [])
+    solve_share = 0.8 if lightmaps else 1.0
+    result = bake_scene(export.scene, settings, should_cancel=should_cancel,
+                        progress=(None if progress is None
+                                  else lambda f, m: progress(solve_share * f, m)))
+    notes = []
+    maps = []
+    if lightmaps:
+        t = time.perf_counter()
+        targets, more = adapter.lightmap_targets(export, result, groups, settings,
+                                                 out["lightmap_uv"])
+        notes += more
+        maps = bake_lightmaps(result, targets, settings, should_cancel=should_cancel,
+                              progress=(None if progress is None else
+                                        lambda f, m: progress(0.8 + 0.2 * f, m)))
+        result = dataclasses.replace(result, report=dataclasses.replace(
+            result.report, seconds=dict(result.report.seconds, lightmap=time.perf_counter() - t),
+            lightmap_texels=int(sum(m.mask.sum() for m in maps))))
 
     # Everything below writes; nothing above did.
-    notes = []
+    written = []
+    images = []
     if refined:
         written = adapter.write_refined_copies(export, result, out["attribute_name"], ctx)
         hooked_objects = [ctx.scene.objects[n] for n in written if n in ctx.scene.objects]
-    else:
-        written, notes = adapter.write_attributes(export, result, out["attribute_name"])
+    elif attributes:
+        written, more = adapter.write_attributes(export, result, out["attribute_name"])
+        notes += more
         hooked_objects = [obj for _, obj in export.targets if obj.name in written]
+    if lightmaps:
+        images, more = adapter.write_lightmaps(export, result, groups, targets, maps,
+                                               out["lightmap_uv"], out["lightmap_save"])
+        notes += more
+        written = sorted(set(written) | {o.name for g in groups for _, o in g.objects})
     if out["material_hookup"]:
-        adapter.hook_materials(hooked_objects, out["attribute_name"])
+        if lightmaps:
+            adapter.hook_lightmap_materials(groups, images, out["lightmap_uv"])
+        else:
+            adapter.hook_materials(hooked_objects, out["attribute_name"])
     report = dataclasses.replace(result.report, objects=tuple(written),
-                                 warnings=tuple(result.report.warnings) + tuple(notes))
+                                 warnings=tuple(result.report.warnings) + tuple(notes),
+                                 lightmaps=tuple(i.name for i in images))
     if hasattr(ctx.scene, "radiosity"):
         ctx.scene.radiosity.last_report = json.dumps(report.as_dict())
     for w in report.warnings:
