@@ -4,6 +4,7 @@ Examples::
 
     radiosity-bake --demo cornell -o out/cornell.blend --render out/cornell.png
     radiosity-bake room.blend -o room_baked.blend --element-size 0.1 --unshot-threshold 0.005
+    radiosity-bake --demo lightmap-room -o out/room.blend --target lightmap --lightmap-density 64
 """
 import argparse
 import dataclasses
@@ -17,13 +18,25 @@ def _parser():
     p = argparse.ArgumentParser(prog="radiosity-bake", description=__doc__.split("\n")[0])
     p.add_argument("input", nargs="?", help=".blend file to bake (omit with --demo)")
     p.add_argument("-o", "--output", required=True, help=".blend file to write")
-    p.add_argument("--demo", choices=["cornell"], help="bake a built-in scene instead of a file")
+    p.add_argument("--demo", choices=["cornell", "lightmap-room"],
+                   help="bake a built-in scene instead of a file")
     p.add_argument("--render", metavar="PNG", help="also render the baked scene with Cycles")
     p.add_argument("--selected-only", action="store_true")
+    p.add_argument("--target", choices=["attribute", "refined-copy", "lightmap", "both"],
+                   default=None, help="what to write: colour attributes (default), refined "
+                   "copies, lightmaps, or attributes and lightmaps")
     p.add_argument("--refined-copy", action="store_true",
-                   help="write results to new meshes at element resolution")
+                   help="write results to new meshes at element resolution (= --target refined-copy)")
     p.add_argument("--material-hookup", action="store_true",
-                   help="add Attribute → Emission nodes so renders show the baked light")
+                   help="show the result in renders (Emission nodes; lightmaps: display copies "
+                   "of the materials)")
+    p.add_argument("--lightmap-uv", default="RadiosityLightmap",
+                   help="the lightmap UV map: made with xatlas, or the mesh's own if it has one "
+                   "of this name")
+    p.add_argument("--lightmap-shared", action="store_true",
+                   help="one lightmap image for all objects")
+    p.add_argument("--lightmap-save", choices=["pack", "exr"], default="pack",
+                   help="pack the lightmaps into the .blend or save them as OpenEXR beside it")
     p.add_argument("--attribute-name", default="Radiosity")
     p.add_argument("--report", metavar="JSON", help="write the bake report as JSON")
     for f in dataclasses.fields(BakeSettings):
@@ -32,10 +45,16 @@ def _parser():
             p.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes", "on"),
                            default=None, metavar="BOOL")
         elif f.name in ("element_size", "patch_size", "unshot_threshold", "max_seconds",
-                        "form_factor_cache_mb"):
+                        "form_factor_cache_mb", "lightmap_density", "matrix_budget_mb",
+                        "subdivision_threshold", "subdivision_floor"):
             p.add_argument(flag, type=float, default=None)
         elif f.name == "side_output":
             p.add_argument(flag, choices=["AUTO", "FRONT"], default=None)
+        elif f.name == "solver":
+            p.add_argument(flag, choices=["AUTO", "PROGRESSIVE", "GAUSS_SEIDEL", "JACOBI"],
+                           default=None)
+        elif f.name == "form_factor_method":
+            p.add_argument(flag, choices=["HYBRID", "HEMICUBE", "MONTE_CARLO"], default=None)
         else:
             p.add_argument(flag, type=int, default=None)
     return p
@@ -56,7 +75,7 @@ def main(argv=None):
                 if getattr(args, f.name) is not None}
     try:
         if args.demo:
-            demo.cornell_scene()
+            demo.DEMOS[args.demo]()
         else:
             try:
                 bpy.ops.wm.open_mainfile(filepath=args.input)
@@ -69,8 +88,10 @@ def main(argv=None):
 
         report = radiosity_baker.bake(
             bpy.context.scene, progress=progress, selected_only=args.selected_only,
-            output="REFINED_COPY" if args.refined_copy else "ATTRIBUTE",
-            attribute_name=args.attribute_name,
+            output=("REFINED_COPY" if args.refined_copy
+                    else (args.target or "attribute").upper().replace("-", "_")),
+            attribute_name=args.attribute_name, lightmap_uv=args.lightmap_uv,
+            lightmap_shared=args.lightmap_shared, lightmap_save=args.lightmap_save.upper(),
             material_hookup=args.material_hookup or bool(args.render), **settings)
     except RadiosityError as exc:
         print(f"radiosity-bake: error: {exc}", file=sys.stderr)

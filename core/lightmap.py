@@ -483,7 +483,7 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
     face_centre = corners.sum(axis=1) - np.where(nv == 3, 1, 0)[:, None] * corners[:, 0]
     face_centre /= nv[:, None]
     k = int(settings.lightmap_supersampling)
-    per_sample = max(1, -(-int(settings.light_samples) // k))
+    per_sample = max(1, -(-int(settings.lightmap_samples) // k))
     total = 0
     texel_sets = []
     for tgt in targets:

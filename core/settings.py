@@ -95,6 +95,9 @@ class BakeSettings:
     lightmap_supersampling : int
         Sample points per texel, jittered over its footprint (Cycles' bake anti-aliases the same
         way); a texel's shadow rays are shared among them.
+    lightmap_samples : int
+        Shadow rays per texel and light (Blender lights with a size, emitting patches), shared
+        among the texel's sample points: penumbrae get this many levels, and noise ∝ 1/√n.
     lightmap_max_size : int
         Largest lightmap side in texels; a bake that needs more is refused with the density that
         fits.
@@ -128,6 +131,7 @@ class BakeSettings:
     lightmap_density: float = 32.0
     lightmap_padding: int = 2
     lightmap_supersampling: int = 4
+    lightmap_samples: int = 64
     lightmap_max_size: int = 8192
 
     def __post_init__(self):
@@ -171,6 +175,8 @@ class BakeSettings:
             bad("lightmap_padding", "must be at least 1 texel")
         if int(self.lightmap_supersampling) < 1:
             bad("lightmap_supersampling", "must be at least 1")
+        if int(self.lightmap_samples) < 1:
+            bad("lightmap_samples", "must be at least 1")
         if not 16 <= int(self.lightmap_max_size) <= 65536:
             bad("lightmap_max_size", "must lie between 16 and 65536 texels")
 

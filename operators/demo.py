@@ -82,6 +82,41 @@ def cornell_scene(resolution=8):
     return objects
 
 
+#: The lightmap demo: a coarse 3 × 3 × 2.4 m room (every wall one quad) with two boxes on the
+#: floor under a 0.6 m square ceiling light of 300 W.
+LIGHTMAP_ROOM_LIGHT = {"size": 0.6, "energy": 300.0, "location": (1.5, 1.5, 2.3)}
+
+
+def lightmap_room_scene():
+    """Replace the current file's content with the lightmap demo room, a camera and a black
+    world; returns the mesh objects (walls, floor, ceiling, two boxes)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    specs, materials = demo_scenes.shadow_room(1, 1)
+    objects = build_specs([s for s in specs if s.name != "Lamp"], materials)
+    light = bpy.data.lights.new("Ceiling Light", "AREA")
+    light.size = LIGHTMAP_ROOM_LIGHT["size"]
+    light.energy = LIGHTMAP_ROOM_LIGHT["energy"]
+    lamp = bpy.data.objects.new("Ceiling Light", light)
+    lamp.location = LIGHTMAP_ROOM_LIGHT["location"]
+    scene.collection.objects.link(lamp)
+    cam_data = bpy.data.cameras.new("Camera")
+    cam_data.lens = 18.0
+    cam = bpy.data.objects.new("Camera", cam_data)
+    cam.location = (2.85, 0.15, 2.2)
+    cam.rotation_euler = (math.radians(62.0), 0.0, math.radians(45.0))
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    black_world(scene)
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.view_settings.exposure = -2.5     # radiance ≈ 3–5 on the walls
+    return objects
+
+
+DEMOS = {"cornell": cornell_scene, "lightmap-room": lightmap_room_scene}
+
+
 def render_png(scene, filepath, resolution=512, samples=16):
     """Render with Cycles (camera rays only: the baked light is shown, not recomputed)."""
     scene.render.engine = "CYCLES"
