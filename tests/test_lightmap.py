@@ -101,3 +101,123 @@ def test_an_atlas_too_big_is_refused_with_the_density_that_fits():
         unwrap([(v, t)], texels_per_metre=200, max_size=1024)
     with pytest.raises(InvalidSettingsError, match="positive"):
         unwrap([(v, t)], texels_per_metre=0)
+
+
+# --------------------------------------------------------------------------------------------
+# Baking texels (core, no Blender)
+# --------------------------------------------------------------------------------------------
+
+from radiosity_baker.core import BakeSettings, Lights, bake_scene  # noqa: E402
+from radiosity_baker.core.lightmap import bake_lightmaps, face_triangles, unwrap_objects  # noqa: E402
+from radiosity_baker.core.scene import POINT  # noqa: E402
+
+
+def _baked_room(lights=Lights(), lamp=True, density=16.0, black_walls=False, **settings):
+    specs, mats = ds.shadow_room(1, 1)
+    if black_walls:   # nothing but the floor reflects: the floor shows direct light only
+        mats = {n: ((0.0,) * 3 if n != "Floor" else r, e) for n, (r, e) in mats.items()}
+    if not lamp:
+        specs = [s for s in specs if s.name != "Lamp"]
+    st = BakeSettings(lightmap_density=density, **settings)
+    result = bake_scene(ds.to_scene(specs, mats, lights), st)
+    target, _ = unwrap_objects(result.scene.geometry, range(len(specs)), st)
+    return result, target, st
+
+
+def _texel_points(result, target):
+    px = target.uv * np.array([target.width, target.height])
+    tex = rasterize(px, target.width, target.height)
+    corners = result.scene.geometry.corners()[target.face[:, None], target.corner]
+    return tex, np.einsum("nk,nkj->nj", tex.bary, corners[tex.triangle])
+
+
+def test_face_triangles_split_quads_like_blender():
+    v, t = box_triangles()
+    specs = ds.closed_box(size=(1, 1, 1), resolution=1)
+    scene = ds.to_scene(specs, {"Box": ((0.5,) * 3, (0.0,) * 3)})
+    face, corner = face_triangles(scene.geometry, np.arange(scene.geometry.n_faces))
+    assert len(face) == 12 and (np.bincount(face) == 2).all()
+    assert {tuple(c) for c in corner} == {(0, 1, 2), (0, 2, 3)}
+
+
+def test_lightmap_texels_agree_with_the_solution_and_stay_finite():
+    """Texel by texel the lightmap is the element solution with sharper direct light: its mean
+    over each object matches the interpolated solution's within 5 % (the ceiling's hot spot
+    over the lamp is sharper per texel than over elements) and within 2 % over the room, nothing
+    is NaN, and the atlas covers the surfaces at the requested density."""
+    result, target, st = _baked_room()
+    lm = bake_lightmaps(result, [target], st)[0]
+    assert np.isfinite(lm.image).all() and (lm.image >= 0).all()
+    tex, points = _texel_points(result, target)
+    ours = lm.image[tex.y, tex.x]
+    face = target.face[tex.triangle]
+    ref = result.radiance_at(face, points)
+    geo = result.scene.geometry
+    obj = geo.face_object[face]
+    for k, name in enumerate(geo.object_names):
+        sel = obj == k
+        if name == "Lamp":
+            assert np.allclose(ours[sel], 60.0)
+            continue
+        assert luminance(ours[sel]).mean() == pytest.approx(luminance(ref[sel]).mean(), rel=0.05), name
+    room = obj != geo.object_names.index("Lamp")
+    assert luminance(ours[room]).mean() == pytest.approx(luminance(ref[room]).mean(), rel=0.02)
+    _, area = geo.face_normals_and_areas()
+    assert lm.mask.sum() == pytest.approx(area.sum() * 16.0 ** 2, rel=0.1)
+    # The dilated padding carries light, the far background stays black.
+    assert luminance(lm.image[~lm.mask]).max() > 0
+
+
+def luminance(rgb):
+    return np.asarray(rgb) @ np.array([0.2126, 0.7152, 0.0722])
+
+
+def test_a_hard_shadow_is_as_sharp_as_the_texels():
+    """A point light (no size) over a box on the floor: across the shadow edge the floor goes
+    from 90 % to 10 % of its light within 2 texels — direct light is gathered per texel, not
+    interpolated over elements (which are 12× larger here). Only the floor reflects, so what
+    it shows is that direct light alone."""
+    light = Lights.concat([{"names": "Bulb", "kind": POINT, "position": (1.0, 1.1, 2.2),
+                            "direction": (0.0, 0.0, -1.0), "axis_u": (1.0, 0.0, 0.0),
+                            "axis_v": (0.0, 1.0, 0.0), "power": (400.0, 400.0, 400.0)}])
+    density = 32.0
+    result, target, st = _baked_room(light, lamp=False, density=density, element_size=0.4,
+                                     black_walls=True)
+    lm = bake_lightmaps(result, [target], st)[0]
+    tex, points = _texel_points(result, target)
+    floor = result.scene.geometry.object_names.index("Floor")
+    on_floor = result.scene.geometry.face_object[target.face[tex.triangle]] == floor
+    # Box A's top edge x = 0.7, z = 0.6 (y 0.8–1.4) throws a shadow edge on the floor along y
+    # through the box's middle at x = 1 − 0.3 · 2.2 / 1.6 = 0.5875.
+    strip = on_floor & (np.abs(points[:, 1] - 1.1) < 0.05) & (points[:, 0] < 0.69)
+    x, lum = points[strip, 0], luminance(lm.image[tex.y[strip], tex.x[strip]])
+    order = np.argsort(x)
+    x, lum = x[order], lum[order]
+    edge = 1.0 - 0.3 * 2.2 / 1.6
+    lit = lum[x < edge - 0.1].min()
+    dark = lum[(x > edge + 0.04) & (x < 0.68)].max()
+    assert dark < 0.5 * lit
+    bright = x[lum > dark + 0.9 * (lit - dark)]
+    dim = x[lum < dark + 0.1 * (lit - dark)]
+    width = dim[dim > edge - 0.2].min() - bright[bright < edge + 0.2].max()
+    assert width <= 2.0 / density + 1e-6, f"10–90 % edge width {width * density:.2f} texels"
+    assert abs(0.5 * (dim[dim > edge - 0.2].min() + bright[bright < edge + 0.2].max()) - edge) < 1.5 / density
+
+
+def test_samples_under_a_box_are_moved_out_and_enclosed_texels_stay_dark():
+    """Floor texels whose centre lies just under a box's wall (within their own footprint) are
+    moved out into the room; texels well under the box see no light at all."""
+    result, target, st = _baked_room(density=16.0)
+    lm = bake_lightmaps(result, [target], st)[0]
+    assert lm.moved > 0
+    tex, points = _texel_points(result, target)
+    floor = result.scene.geometry.object_names.index("Floor")
+    on_floor = result.scene.geometry.face_object[target.face[tex.triangle]] == floor
+    inner = on_floor & (points[:, 0] > 0.8) & (points[:, 0] < 1.2) & \
+        (points[:, 1] > 0.9) & (points[:, 1] < 1.3)                    # well under box A
+    assert inner.sum() > 10
+    assert luminance(lm.image[tex.y[inner], tex.x[inner]]).max() < 1e-6
+    rim = on_floor & (points[:, 0] > 0.70) & (points[:, 0] < 0.70 + 0.75 / 16) & \
+        (points[:, 1] > 0.9) & (points[:, 1] < 1.3)                    # just inside its wall
+    assert rim.any()
+    assert luminance(lm.image[tex.y[rim], tex.x[rim]]).min() > 0.02

@@ -1,0 +1,267 @@
+"""Lightmaps through real Blender: against Cycles' image bake, seams, and the user's data."""
+import os
+
+import bpy
+import numpy as np
+import pytest
+
+import radiosity_baker
+from radiosity_baker.core import demo_scenes as ds
+from radiosity_baker.core.errors import RadiosityError
+from radiosity_baker.operators import adapter, demo
+from conftest import blend_hash, luminance, relative_rmse
+import lightmap_oracle
+from scenes import add_light
+
+UV = adapter.LIGHTMAP_UV
+
+
+def _profile(x, values, lo, hi, step):
+    """Mean of ``values`` in bins of ``step`` along ``x`` over [lo, hi): (centres, means)."""
+    edges = np.arange(lo, hi + 1e-9, step)
+    idx = np.digitize(x, edges) - 1
+    ok = (idx >= 0) & (idx < len(edges) - 1)
+    means = np.array([values[ok & (idx == i)].mean() for i in range(len(edges) - 1)])
+    return 0.5 * (edges[:-1] + edges[1:]), means
+
+
+def _crossing(x, prof, level):
+    """First x (from the left) where a falling profile passes ``level``, interpolated."""
+    for i in range(len(prof) - 1):
+        if prof[i] >= level > prof[i + 1]:
+            return x[i] + (prof[i] - level) / (prof[i] - prof[i + 1]) * (x[i + 1] - x[i])
+    return np.nan
+
+
+def test_lightmap_matches_cycles_texel_by_texel(fresh_blend):
+    """The coarse demo room (walls of one quad, boxes under a ceiling light) at 16 texels/m:
+    luminance relative RMSE ≤ 5 % against Cycles' COMBINED image bake at 256 spp on the same UV
+    layer and resolution, and the shadow edge of a box where Cycles puts it (≤ 2 texels)."""
+    objects = demo.lightmap_room_scene()
+    density = 16.0
+    report = radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_shared=True,
+                                  lightmap_density=density)
+    ours = lightmap_oracle.read_image(report.lightmaps[0])
+    H, W = ours.shape[:2]
+    cyc = lightmap_oracle.bake_image(objects, UV, W, H, samples=256)
+    texels = {o.name: lightmap_oracle.texel_world(o, UV, W, H) for o in objects}
+    x = np.concatenate([t[0] for t in texels.values()])
+    y = np.concatenate([t[1] for t in texels.values()])
+    assert report.lightmap_texels == len(x)
+    err = relative_rmse(ours[y, x], cyc[y, x])
+    assert err <= 0.05, f"lightmap vs Cycles 256 spp: {err:.2%}"
+    # A wrong layout (texels of one place compared with another's) would be far off.
+    assert relative_rmse(ours[y, x], cyc[y, x][::-1]) > 0.2
+    # Box A (x 0.7–1.3, y 0.8–1.4, 0.6 m tall) throws its shadow towards −x on the floor:
+    # the profile along x through its middle falls at the same place in both bakes.
+    fx, fy, fw = texels["Floor"]
+    strip = (fw[:, 1] > 0.95) & (fw[:, 1] < 1.25) & (fw[:, 0] < 0.69)
+    step = 1.0 / density
+    cx, p_ours = _profile(fw[strip, 0], luminance(ours[fy, fx][strip]), 0.1, 0.69, step)
+    _, p_cyc = _profile(fw[strip, 0], luminance(cyc[fy, fx][strip]), 0.1, 0.69, step)
+    top, bottom = p_cyc[:3].mean(), p_cyc[-3:].mean()
+    assert bottom < 0.7 * top      # there is a shadow to measure
+    for frac in (0.25, 0.5, 0.75):
+        level = bottom + frac * (top - bottom)
+        a, b = _crossing(cx, p_ours, level), _crossing(cx, p_cyc, level)
+        assert abs(a - b) <= 2 * step, f"{frac:.0%} level: ours {a:.3f} m, Cycles {b:.3f} m"
+
+
+def _bilinear(image, uv):
+    """Blender's Linear image interpolation (texel centres at (i + ½) / size, extend)."""
+    H, W = image.shape[:2]
+    px = uv[:, 0] * W - 0.5
+    py = uv[:, 1] * H - 0.5
+    x0, y0 = np.floor(px).astype(int), np.floor(py).astype(int)
+    fx, fy = (px - x0)[:, None], (py - y0)[:, None]
+
+    def at(x, y):
+        return image[np.clip(y, 0, H - 1), np.clip(x, 0, W - 1)]
+
+    return ((1 - fx) * (1 - fy) * at(x0, y0) + fx * (1 - fy) * at(x0 + 1, y0)
+            + (1 - fx) * fy * at(x0, y0 + 1) + fx * fy * at(x0 + 1, y0 + 1))
+
+
+def test_a_lightmapped_cube_shows_no_dark_seams(fresh_blend):
+    """A cube in a lit room, bilinear-filtered as Blender shows it: at every point of every
+    edge, the value right on the seam is not darker than the face's own texels just inside it
+    predict (by more than 2 %) — the padding was dilated, so no black background bleeds in."""
+    from scenes import room
+    room(size=(3.0, 3.0, 2.5), resolution=1)
+    specs = ds.closed_box(size=(0.8, 0.8, 0.8), resolution=1)
+    verts = np.concatenate([s.vertices for s in specs])
+    faces, off = [], 0
+    for s in specs:
+        faces.append(s.faces + off)
+        off += len(s.vertices)
+    # A single mesh with welded corners, like a modelled cube; moved into the room.
+    key = np.round(verts * 1e6).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    cube = demo.mesh_object("Cube", verts[first] + [1.5, 1.2, 1.0], inverse.ravel()[np.concatenate(faces)],
+                            demo.new_material("CubeMat", (0.7, 0.7, 0.7)))
+    add_light("AREA", (1.3, 1.6, 2.4), size=0.5, energy=200.0)
+    density = 32.0
+    report = radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_density=density)
+    image = lightmap_oracle.read_image(f"RB Lightmap {cube.name}")
+    mesh = cube.data
+    uv = np.zeros(len(mesh.loops) * 2, np.float32)
+    mesh.uv_layers[UV].data.foreach_get("uv", uv)
+    uv = uv.reshape(-1, 2).astype(np.float64)
+    co = np.array([v.co[:] for v in mesh.vertices])
+    checked = 0
+    texel = 1.0 / density
+    for poly in mesh.polygons:
+        loops = list(poly.loop_indices)
+        vs = [mesh.loops[li].vertex_index for li in loops]
+        P = co[vs]
+        U = uv[loops]
+        centre = P.mean(axis=0)
+        for k in range(len(vs)):
+            a, b = k, (k + 1) % len(vs)
+            t = np.linspace(0.1, 0.9, 9)[:, None]
+            edge_p = P[a] + t * (P[b] - P[a])
+            inward = centre - 0.5 * (P[a] + P[b])
+            inward /= np.linalg.norm(inward)
+            # The face's affine map world → UV from three of its corners.
+            A = np.stack([P[1] - P[0], P[2] - P[0]], axis=1)
+            Buv = np.stack([U[1] - U[0], U[2] - U[0]], axis=1)
+
+            def to_uv(p):
+                coef = np.linalg.lstsq(A, (p - P[0]).T, rcond=None)[0]
+                return (U[0][:, None] + Buv @ coef).T
+
+            on = luminance(_bilinear(image, to_uv(edge_p)))
+            in1 = luminance(_bilinear(image, to_uv(edge_p + inward * 1.5 * texel)))
+            in2 = luminance(_bilinear(image, to_uv(edge_p + inward * 3.0 * texel)))
+            predicted = in1 + (in1 - in2)
+            assert (on >= 0.98 * predicted).all(), \
+                f"face {poly.index} edge {k}: seam {on.min():.4f} vs inside {predicted.min():.4f}"
+            checked += len(t)
+    assert checked == 6 * 4 * 9
+    assert report.lightmap_texels > 0
+
+
+def _user_scene():
+    """The demo room plus the user's own UV map on every mesh and an object without material."""
+    objects = demo.lightmap_room_scene()
+    for o in objects:
+        layer = o.data.uv_layers.new(name="UVMap")
+        data = np.random.default_rng(len(o.name)).random(len(o.data.loops) * 2).astype(np.float32)
+        layer.data.foreach_set("uv", data)
+    return objects
+
+
+def _slots(objects):
+    return [(o.name, [(s.link, s.material.name if s.material else None) for s in o.material_slots])
+            for o in objects]
+
+
+def test_bake_and_clear_leave_the_users_uvs_and_materials_byte_identical(fresh_blend):
+    objects = _user_scene()
+    before, slots, images = blend_hash(), _slots(objects), sorted(i.name for i in bpy.data.images)
+    uv_before = {o.name: [l.name for l in o.data.uv_layers] for o in objects}
+    report = radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", material_hookup=True,
+                                  lightmap_density=8.0)
+    assert len(report.lightmaps) == len(objects)
+    for o in objects:
+        names = [l.name for l in o.data.uv_layers]
+        assert names[:len(uv_before[o.name])] == uv_before[o.name]   # never reordered
+        assert names[-1] == UV
+        # The display goes through object-level copies: the user's material is untouched.
+        shown = o.material_slots[0].material
+        assert o.material_slots[0].link == "OBJECT" and shown.get(adapter.TAG)["created"]
+        assert any(n.bl_idname == "ShaderNodeTexImage" and n.image.name == f"RB Lightmap {o.name}"
+                   for n in shown.node_tree.nodes)
+    assert blend_hash() != before
+    radiosity_baker.clear(bpy.context.scene)
+    assert blend_hash() == before
+    assert _slots(objects) == slots
+    assert sorted(i.name for i in bpy.data.images) == images
+    assert all(m.get(adapter.TAG) is None for m in bpy.data.materials)
+
+
+def test_a_rebake_reuses_the_lightmap_layer_until_the_mesh_changes(fresh_blend):
+    objects = demo.lightmap_room_scene()
+    from radiosity_baker.operators.api import _Context, split_options
+    radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_density=8.0)
+    floor = next(o for o in objects if o.name == "Floor")
+    uv_first = np.zeros(len(floor.data.loops) * 2, np.float32)
+    floor.data.uv_layers[UV].data.foreach_get("uv", uv_first)
+
+    def sources():
+        settings, out = split_options({"lightmap_density": 8.0})
+        export = adapter.export_scene(_Context(bpy.context.scene))
+        return {g.objects[0][1].name: g.source
+                for g in adapter.plan_lightmaps(export, settings, UV, False)}
+
+    assert set(sources().values()) == {"REUSE"}          # xatlas is skipped
+    radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_density=8.0)
+    uv_again = np.zeros_like(uv_first)
+    floor.data.uv_layers[UV].data.foreach_get("uv", uv_again)
+    assert np.array_equal(uv_first, uv_again)
+    floor.data.vertices[0].co.x -= 0.25                  # the floor changed: unwrap it anew
+    floor.data.update()
+    got = sources()
+    assert got["Floor"] == "XATLAS" and got["Ceiling"] == "REUSE"
+
+
+def test_the_users_chosen_uv_layer_is_used_and_not_written(fresh_blend):
+    objects = demo.lightmap_room_scene()
+    floor = next(o for o in objects if o.name == "Floor")
+    layer = floor.data.uv_layers.new(name="MyLightmap")
+    quad = np.array([[0.05, 0.05], [0.95, 0.05], [0.95, 0.95], [0.05, 0.95]], np.float32)
+    layer.data.foreach_set("uv", quad.ravel())
+    for o in bpy.context.scene.objects:
+        o.select_set(o is floor)
+    before = blend_hash()
+    report = radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_uv="MyLightmap",
+                                  selected_only=True, lightmap_density=16.0)
+    got = np.zeros(8, np.float32)
+    floor.data.uv_layers["MyLightmap"].data.foreach_get("uv", got)
+    assert np.array_equal(got, quad.ravel())
+    assert [l.name for l in floor.data.uv_layers] == ["MyLightmap"]
+    image = lightmap_oracle.read_image(report.lightmaps[0])
+    assert image.shape[0] == image.shape[1] >= 48 and luminance(image).max() > 0
+    radiosity_baker.clear(bpy.context.scene)
+    assert blend_hash() == before
+    assert "MyLightmap" in floor.data.uv_layers
+
+
+def test_objects_sharing_a_mesh_are_refused_and_nothing_is_written(fresh_blend):
+    objects = demo.lightmap_room_scene()
+    box = next(o for o in objects if o.name == "BoxA")
+    twin = box.copy()                      # a linked duplicate: same mesh data
+    twin.location.x += 0.9
+    bpy.context.scene.collection.objects.link(twin)
+    before = blend_hash()
+    with pytest.raises(RadiosityError, match="share mesh"):
+        radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_density=8.0)
+    assert blend_hash() == before
+    assert not [i for i in bpy.data.images if i.get(adapter.TAG)]
+
+
+def test_too_big_a_lightmap_is_refused_before_baking(fresh_blend):
+    demo.lightmap_room_scene()
+    before = blend_hash()
+    with pytest.raises(RadiosityError, match="Lightmap Density"):
+        radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_shared=True,
+                             lightmap_density=4000.0)
+    assert blend_hash() == before
+
+
+def test_lightmaps_saved_as_exr_beside_the_blend(fresh_blend, tmp_path):
+    demo.lightmap_room_scene()
+    path = str(tmp_path / "room.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    report = radiosity_baker.bake(bpy.context.scene, output="BOTH", lightmap_shared=True,
+                                  lightmap_density=8.0, lightmap_save="EXR")
+    image = bpy.data.images[report.lightmaps[0]]
+    file = bpy.path.abspath(image.filepath)
+    assert os.path.isfile(file) and file.endswith(".exr")
+    assert os.path.dirname(file) == str(tmp_path / "lightmaps")
+    baked = lightmap_oracle.read_image(image.name)
+    image.reload()
+    assert np.allclose(lightmap_oracle.read_image(image.name), baked, rtol=1e-6)
+    # BOTH also wrote the colour attributes.
+    assert all("Radiosity" in bpy.data.objects[n].data.color_attributes
+               for n in report.objects)
