@@ -411,6 +411,35 @@ def _into_triangle(bary):
     return b / np.maximum(b.sum(axis=1, keepdims=True), 1e-300)
 
 
+def _indirect_at(result, face, points, normals, values, lit, caster, offset):
+    """Per-receiver ``values`` interpolated at texel ``points`` over the corners of the element
+    holding each, counting only corners light reached and the texel can see: a floor texel
+    under a box standing on it must not take the light of element corners outside the box.
+    Where a texel sees none of its element's corners, it keeps the reached corners' value if it
+    is directly ``lit`` (a thin object across a coarse element), else gets none (enclosed)."""
+    h = result.hierarchy
+    side = result.shown_side(face)
+    hface, _ = result.hierarchy_face(face)
+    elem, w = h.locate(hface, h.grid.world_to_lattice(hface, points))
+    corner = h.element_vertices[np.maximum(elem, 0) + side * (h.n_elements // 2)]   # (n, 4)
+    reached = result.solution.gathered[corner]
+    live = w * reached
+    s = live.sum(axis=1, keepdims=True)
+    w = np.where(s > 0, live / np.where(s > 0, s, 1.0), w)
+    use = w > 0
+    r, c = np.nonzero(use)
+    org = points[r] + normals[r] * offset
+    tgt = h.receiver_point[corner[r, c]] + h.receiver_normal[corner[r, c]] * offset
+    seen = np.zeros_like(use)
+    seen[r, c] = caster.visible(org, tgt)
+    wv = w * seen
+    sv = wv.sum(axis=1, keepdims=True)
+    fallback = np.where(lit[:, None], w, 0.0)
+    w = np.where(sv > 0, wv / np.where(sv > 0, sv, 1.0), fallback)
+    out = np.einsum("kc,kcj->kj", w, values[corner])
+    return np.where((elem >= 0)[:, None], out, 0.0)
+
+
 def _inset(points, centre, distance):
     """``points`` (n, k, 3) moved ``distance`` towards ``centre`` (n, 1, 3) (at most halfway)."""
     d = centre - points
@@ -501,7 +530,6 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
         if progress is not None:
             progress(0.0, "lightmap: gathering the indirect light")
         L_ind = indirect_radiance(result, caster, settings, should_cancel, tol)
-        reached = result.solution.gathered
         for tgt, (px, tex) in zip(targets, texel_sets):
             tface = np.asarray(tgt.face, np.int64)
             world = corners[tface[:, None], np.asarray(tgt.corner, np.int64)]      # (T, 3, 3)
@@ -539,6 +567,7 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
                 moved_c, moved = _move_out(caster, tri_n, centre, nrm, tangent,
                                            _PROBE_REACH * texel_size[tri], offset)
                 pts = pts + (moved_c - centre)[:, None, :]
+                centre = moved_c
                 moved_total += int(moved.sum())
                 P = pts.reshape(-1, 3)
                 N = np.repeat(nrm, k, axis=0)
@@ -554,7 +583,8 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
                     Et = _point_irradiance(result, Pt, Nt, caster, settings, offset, per_sample,
                                            rng, rng.random((len(Pt), 2)))
                     L[trans] += tau[fl[trans]] * Et.reshape(len(trans), k, 3).mean(axis=1) / np.pi
-                L += result.values_at(face, centre, L_ind, reached)
+                L += _indirect_at(result, face, centre, nrm, L_ind, E.max(axis=1) > 0, caster,
+                                  offset)
                 radiance[a:b] = L
                 done += b - a
                 report(f"lightmap {len(out) + 1}/{len(targets)}: {done}/{total} texels")

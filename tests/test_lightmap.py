@@ -206,18 +206,35 @@ def test_a_hard_shadow_is_as_sharp_as_the_texels():
 
 def test_samples_under_a_box_are_moved_out_and_enclosed_texels_stay_dark():
     """Floor texels whose centre lies just under a box's wall (within their own footprint) are
-    moved out into the room; texels well under the box see no light at all."""
-    result, target, st = _baked_room(density=16.0)
-    lm = bake_lightmaps(result, [target], st)[0]
-    assert lm.moved > 0
-    tex, points = _texel_points(result, target)
-    floor = result.scene.geometry.object_names.index("Floor")
-    on_floor = result.scene.geometry.face_object[target.face[tex.triangle]] == floor
-    inner = on_floor & (points[:, 0] > 0.8) & (points[:, 0] < 1.2) & \
-        (points[:, 1] > 0.9) & (points[:, 1] < 1.3)                    # well under box A
-    assert inner.sum() > 10
-    assert luminance(lm.image[tex.y[inner], tex.x[inner]]).max() < 1e-6
-    rim = on_floor & (points[:, 0] > 0.70) & (points[:, 0] < 0.70 + 0.75 / 16) & \
-        (points[:, 1] > 0.9) & (points[:, 1] < 1.3)                    # just inside its wall
-    assert rim.any()
-    assert luminance(lm.image[tex.y[rim], tex.x[rim]]).min() > 0.02
+    moved out into the room; texels well under the box take no light from the element corners
+    outside it: they are black with progressive refinement, and with Gauss-Seidel (whose element
+    near field lets ~3 % of the floor's light under the box) no brighter than the solution's
+    own receivers there."""
+    for solver in ("PROGRESSIVE", "GAUSS_SEIDEL"):
+        result, target, st = _baked_room(density=16.0, solver=solver)
+        lm = bake_lightmaps(result, [target], st)[0]
+        assert lm.moved > 0
+        tex, points = _texel_points(result, target)
+        floor = result.scene.geometry.object_names.index("Floor")
+        on_floor = result.scene.geometry.face_object[target.face[tex.triangle]] == floor
+        inner = on_floor & (points[:, 0] > 0.8) & (points[:, 0] < 1.2) & \
+            (points[:, 1] > 0.9) & (points[:, 1] < 1.3)                    # well under box A
+        assert inner.sum() > 10
+        h = result.hierarchy
+        p = h.receiver_point
+        under = (np.abs(p[:, 2]) < 1e-3) & (h.receiver_normal[:, 2] > 0.5) & \
+            (p[:, 0] > 0.72) & (p[:, 0] < 1.28) & (p[:, 1] > 0.82) & (p[:, 1] < 1.38)
+        solution_under = luminance(result.solution.receiver_radiance[under]).max(initial=0.0)
+        floor_mean = luminance(lm.image[tex.y[on_floor], tex.x[on_floor]]).mean()
+        got = luminance(lm.image[tex.y[inner], tex.x[inner]]).max()
+        if solver == "PROGRESSIVE":
+            assert got < 1e-6
+        assert got <= solution_under * 1.01 + 1e-9 and got < 0.05 * floor_mean, solver
+        # Just inside box A's walls (x 0.7–1.3, y 0.8–1.4), within the probes' reach.
+        inside = on_floor & (points[:, 0] > 0.7) & (points[:, 0] < 1.3) & \
+            (points[:, 1] > 0.8) & (points[:, 1] < 1.4)
+        gap = np.min(np.abs(points[:, :2, None] - np.array([[0.7, 1.3], [0.8, 1.4]])[None]),
+                     axis=(1, 2))
+        rim = inside & (gap < 0.7 / 16)
+        assert rim.sum() >= 4
+        assert luminance(lm.image[tex.y[rim], tex.x[rim]]).min() > 0.2 * floor_mean
