@@ -83,6 +83,10 @@ def main(argv=None):
                 print(f"radiosity-bake: error: cannot open {args.input}: {exc}", file=sys.stderr)
                 return 1
 
+        if args.lightmap_save == "exr":
+            # OpenEXR lightmaps go to 'lightmaps/' beside the .blend written.
+            bpy.ops.wm.save_as_mainfile(filepath=str(args.output))
+
         def progress(fraction, message):
             print(f"radiosity: {fraction:6.1%} {message}", flush=True)
 

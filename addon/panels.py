@@ -29,7 +29,18 @@ def _draw(layout, context):
     sub.prop(props, "element_budget")
     out = layout.column(heading="Output")
     out.prop(props, "output")
-    out.prop(props, "attribute_name")
+    if props.output != "LIGHTMAP":
+        out.prop(props, "attribute_name")
+    if props.output in ("LIGHTMAP", "BOTH"):
+        lm = layout.column(heading="Lightmap")
+        lm.prop(props, "lightmap_density")
+        lm.prop(props, "lightmap_uv")
+        lm.prop(props, "lightmap_shared")
+        lm.prop(props, "lightmap_save")
+        lm.prop(props, "lightmap_supersampling")
+        lm.prop(props, "lightmap_samples")
+        lm.prop(props, "lightmap_padding")
+        lm.prop(props, "lightmap_max_size")
     out.prop(props, "side_output")
     out.prop(props, "material_hookup")
     out.prop(props, "selected_only")
@@ -59,6 +70,9 @@ def _draw(layout, context):
         box.label(text=f"Error estimate ≤ {rep.get('error_estimate', 0.0):.2%}, escaped "
                        f"{rep['escaped_fraction']:.1%}, energy balance "
                        f"{energy.get('balance_error', 0.0):.0e}")
+        if rep.get("lightmaps"):
+            box.label(text=f"{len(rep['lightmaps'])} lightmap(s), {rep.get('lightmap_texels', 0)} "
+                           f"texels, {rep['seconds'].get('lightmap', 0.0):.2f} s", icon="IMAGE_DATA")
         for w in rep.get("warnings", [])[:6]:
             box.label(text=w, icon="ERROR")
 

@@ -91,12 +91,46 @@ def setting_props():
             name="Output", description="Where the result goes",
             items=[("ATTRIBUTE", "Color Attribute", "A color attribute on each baked mesh"),
                    ("REFINED_COPY", "Refined Copy", "New meshes at element resolution in a "
-                    "'Radiosity Results' collection (for coarse meshes)")], default="ATTRIBUTE"),
+                    "'Radiosity Results' collection (for coarse meshes)"),
+                   ("LIGHTMAP", "Lightmap", "Float images on a lightmap UV layer (xatlas): "
+                    "shadows as sharp as the texels, on meshes of any coarseness"),
+                   ("BOTH", "Attribute + Lightmap", "Color attributes and lightmaps")],
+            default="ATTRIBUTE"),
+        "lightmap_density": FloatProperty(
+            name="Texels per Metre", description="Lightmap resolution on the surfaces (an "
+            "object's 'radiosity_lightmap_density' custom property overrides it)",
+            default=_DEFAULT.lightmap_density, min=0.5, soft_max=512.0),
+        "lightmap_padding": IntProperty(
+            name="Padding", description="Texels between lightmap charts, filled by dilation so "
+            "filtering shows no seams", default=_DEFAULT.lightmap_padding, min=1, max=64),
+        "lightmap_supersampling": IntProperty(
+            name="Samples per Texel", description="Sample points jittered over each texel "
+            "(anti-aliased shadow edges)", default=_DEFAULT.lightmap_supersampling, min=1, max=64),
+        "lightmap_samples": IntProperty(
+            name="Shadow Rays per Texel", description="Shadow rays per texel and light with a "
+            "size (smooth penumbrae)", default=_DEFAULT.lightmap_samples, min=1, max=4096),
+        "lightmap_max_size": IntProperty(
+            name="Max Size", description="Largest lightmap side in texels",
+            default=_DEFAULT.lightmap_max_size, min=16, max=65536),
+        "lightmap_uv": StringProperty(
+            name="UV Map", description="The lightmap UV map: made with xatlas (and reused while "
+            "the mesh is unchanged), or the mesh's own UV map if it has one of this name",
+            default="RadiosityLightmap"),
+        "lightmap_shared": BoolProperty(
+            name="One Shared Image", description="Pack every object into one lightmap atlas "
+            "instead of one image per object", default=False),
+        "lightmap_save": EnumProperty(
+            name="Store", description="Where the lightmap images go",
+            items=[("PACK", "Pack into .blend", "OpenEXR data packed into the .blend file"),
+                   ("EXR", "OpenEXR beside .blend", "Files in a 'lightmaps' folder next to the "
+                    "saved .blend (packed when the file is not saved yet)")], default="PACK"),
         "attribute_name": StringProperty(name="Attribute", description="Name of the color "
                                          "attribute the bake writes", default="Radiosity"),
         "material_hookup": BoolProperty(
-            name="Show in Renders", description="Add Attribute → Emission nodes (and a new active "
-            "Material Output) so renders show the baked light; Clear removes them", default=False),
+            name="Show in Renders", description="Show the baked light in the viewport and "
+            "renders: Attribute → Emission nodes (and a new active Material Output), or for "
+            "lightmaps object-level display copies of the materials; Clear removes them",
+            default=False),
     }
 
 
@@ -121,6 +155,11 @@ def core_settings(values):
         solver=values["solver"],
         overshoot=bool(values["overshoot"]),
         matrix_budget_mb=float(values["matrix_budget_mb"]),
+        lightmap_density=float(values["lightmap_density"]),
+        lightmap_padding=int(values["lightmap_padding"]),
+        lightmap_supersampling=int(values["lightmap_supersampling"]),
+        lightmap_samples=int(values["lightmap_samples"]),
+        lightmap_max_size=int(values["lightmap_max_size"]),
     )
 
 

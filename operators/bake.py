@@ -27,7 +27,7 @@ def _operator_props():
 
 
 class RADIOSITY_OT_bake(bpy.types.Operator):
-    """Bake diffuse global illumination into a color attribute with the radiosity method"""
+    """Bake diffuse global illumination into color attributes or lightmaps with the radiosity method"""
 
     bl_idname = "radiosity.bake"
     bl_label = "Bake Radiosity"
@@ -60,7 +60,9 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
                 report = api.bake(
                     context.scene, settings=settings, selected_only=values["selected_only"],
                     output=values["output"], attribute_name=values["attribute_name"],
-                    material_hookup=values["material_hookup"], progress=progress)
+                    material_hookup=values["material_hookup"], lightmap_uv=values["lightmap_uv"],
+                    lightmap_shared=values["lightmap_shared"], lightmap_save=values["lightmap_save"],
+                    progress=progress)
             finally:
                 wm.progress_end()
                 if workspace is not None:
@@ -75,14 +77,14 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             for area in context.screen.areas:
                 if area.type == "VIEW_3D":
                     shading = area.spaces.active.shading
-                    if shading.type == "SOLID":
+                    if shading.type == "SOLID" and values["output"] != "LIGHTMAP":
                         shading.color_type = "VERTEX"
                     area.tag_redraw()
         return {"FINISHED"}
 
 
 class RADIOSITY_OT_clear(bpy.types.Operator):
-    """Remove everything the radiosity bake added (attributes, display nodes, refined copies)"""
+    """Remove everything the radiosity bake added (attributes, lightmaps and their UV maps, display nodes and materials, refined copies)"""
 
     bl_idname = "radiosity.clear"
     bl_label = "Clear Radiosity"

@@ -265,3 +265,57 @@ def test_lightmaps_saved_as_exr_beside_the_blend(fresh_blend, tmp_path):
     # BOTH also wrote the colour attributes.
     assert all("Radiosity" in bpy.data.objects[n].data.color_attributes
                for n in report.objects)
+
+
+def test_the_operator_bakes_and_clears_lightmaps(fresh_blend):
+    objects = demo.lightmap_room_scene()
+    props = bpy.context.scene.radiosity
+    props.output = "LIGHTMAP"
+    props.lightmap_density = 8.0
+    props.material_hookup = True
+    assert bpy.ops.radiosity.bake() == {"FINISHED"}
+    assert all(f"RB Lightmap {o.name}" in bpy.data.images for o in objects)
+    assert all(o.material_slots[0].link == "OBJECT" for o in objects)
+    assert bpy.ops.radiosity.clear() == {"FINISHED"}
+    assert not [i for i in bpy.data.images if i.name.startswith("RB Lightmap")]
+    assert all(UV not in o.data.uv_layers and o.material_slots[0].link == "DATA" for o in objects)
+
+
+def test_a_per_object_density_overrides_the_bakes(fresh_blend):
+    objects = demo.lightmap_room_scene()
+    box = next(o for o in objects if o.name == "BoxA")
+    box["radiosity_lightmap_density"] = 32.0
+    report = radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_density=8.0)
+
+    def density(obj):
+        """√(texel area / world area) of the object's lightmap UVs at its image's size."""
+        w, h = bpy.data.images[f"RB Lightmap {obj.name}"].size
+        mesh = obj.data
+        uv = np.zeros(len(mesh.loops) * 2, np.float32)
+        mesh.uv_layers[UV].data.foreach_get("uv", uv)
+        uv = uv.reshape(-1, 2) * [w, h]
+        texel_area = world_area = 0.0
+        for poly in mesh.polygons:
+            idx = list(poly.loop_indices)
+            p = uv[idx]
+            texel_area += 0.5 * abs(np.dot(p[:, 0], np.roll(p[:, 1], -1)) -
+                                    np.dot(p[:, 1], np.roll(p[:, 0], -1)))
+            world_area += poly.area
+        return np.sqrt(texel_area / world_area)
+
+    # xatlas rounds each chart to whole texels: a 0.6 m side at 8 texels/m becomes 5 texels.
+    assert density(box) == pytest.approx(32.0, rel=0.1)
+    assert density(next(o for o in objects if o.name == "Floor")) == pytest.approx(8.0, rel=0.1)
+    assert density(next(o for o in objects if o.name == "BoxB")) == pytest.approx(8.0, rel=0.25)
+    assert report.lightmap_texels > 0
+
+
+def test_the_cli_bakes_lightmaps(fresh_blend, tmp_path):
+    from radiosity_baker import cli
+    out = tmp_path / "room.blend"
+    assert cli.main(["--demo", "lightmap-room", "-o", str(out), "--target", "lightmap",
+                     "--lightmap-density", "8", "--lightmap-shared", "--lightmap-save", "exr"]) == 0
+    assert (tmp_path / "lightmaps" / "RB_Lightmap.exr").is_file()
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    image = bpy.data.images["RB Lightmap"]
+    assert luminance(lightmap_oracle.read_image(image.name)).max() > 0
