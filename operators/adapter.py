@@ -923,6 +923,7 @@ def write_lightmaps(export, result, groups, targets, lightmaps, uv_name, save):
             image = bpy.data.images.new(g.image_name, g.width, g.height, alpha=False,
                                         float_buffer=True)
             image[TAG] = {"created": True}
+            image.use_fake_user = True   # kept in the file without a material using it
         image.colorspace_settings.name = "Non-Color"
         rgba = np.ones((g.height, g.width, 4), np.float32)
         rgba[..., :3] = lm.image
