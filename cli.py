@@ -53,6 +53,8 @@ def _parser():
         elif f.name == "solver":
             p.add_argument(flag, choices=["AUTO", "PROGRESSIVE", "GAUSS_SEIDEL", "JACOBI"],
                            default=None)
+        elif f.name == "lightmap_content":
+            p.add_argument(flag, choices=["RADIANCE", "IRRADIANCE"], default=None)
         elif f.name == "form_factor_method":
             p.add_argument(flag, choices=["HYBRID", "HEMICUBE", "MONTE_CARLO"], default=None)
         else:

@@ -34,6 +34,7 @@ def _draw(layout, context):
     if props.output in ("LIGHTMAP", "BOTH"):
         lm = layout.column(heading="Lightmap")
         lm.prop(props, "lightmap_density")
+        lm.prop(props, "lightmap_content")
         lm.prop(props, "lightmap_uv")
         lm.prop(props, "lightmap_shared")
         lm.prop(props, "lightmap_save")

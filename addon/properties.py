@@ -112,6 +112,13 @@ def setting_props():
         "lightmap_max_size": IntProperty(
             name="Max Size", description="Largest lightmap side in texels",
             default=_DEFAULT.lightmap_max_size, min=16, max=65536),
+        "lightmap_content": EnumProperty(
+            name="Content", description="What the lightmap texels hold",
+            items=[("RADIANCE", "Light × Surface", "The surface's exitant light, as Cycles' "
+                    "Combined bake (shown through an Emission shader)"),
+                   ("IRRADIANCE", "Light Only", "The light arriving, without the surface's "
+                    "colour: shown multiplied with the base colour (or its texture), so texture "
+                    "detail stays sharp")], default=_DEFAULT.lightmap_content),
         "lightmap_uv": StringProperty(
             name="UV Map", description="The lightmap UV map: made with xatlas (and reused while "
             "the mesh is unchanged), or the mesh's own UV map if it has one of this name",
@@ -160,6 +167,7 @@ def core_settings(values):
         lightmap_supersampling=int(values["lightmap_supersampling"]),
         lightmap_samples=int(values["lightmap_samples"]),
         lightmap_max_size=int(values["lightmap_max_size"]),
+        lightmap_content=values["lightmap_content"],
     )
 
 

@@ -311,8 +311,9 @@ class Lightmap:
 
     Attributes
     ----------
-    image : (H, W, 3) float32 — exitant radiance of the shown side (Cycles' COMBINED), dilated
-        into the padding; row 0 is the bottom (v = 0), as Blender stores pixels
+    image : (H, W, 3) float32 — exitant radiance of the shown side (Cycles' COMBINED), or with
+        ``lightmap_content = "IRRADIANCE"`` the arriving light (irradiance / π); dilated into the
+        padding; row 0 is the bottom (v = 0), as Blender stores pixels
     mask : (H, W) bool — texels whose centre lies on a triangle (the rest is padding)
     moved : int — texels whose sample lay behind a wall or inside an object and was moved out
     overlapping : int — texels two triangles claimed (overlapping UVs: one of them is shown)
@@ -511,6 +512,7 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
     nv = np.where(geo.faces[:, 3] >= 0, 4, 3)
     face_centre = corners.sum(axis=1) - np.where(nv == 3, 1, 0)[:, None] * corners[:, 0]
     face_centre /= nv[:, None]
+    irradiance = settings.lightmap_content == "IRRADIANCE"
     k = int(settings.lightmap_supersampling)
     per_sample = max(1, -(-int(settings.lightmap_samples) // k))
     total = 0
@@ -574,18 +576,25 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
                 rot = rng.random((len(P), 2))
                 E = _point_irradiance(result, P, N, caster, settings, offset, per_sample, rng,
                                       rot).reshape(b - a, k, 3).mean(axis=1)
-                fl = face
-                L = emission[fl] + rho[fl] * E / np.pi
-                trans = np.flatnonzero(tau[fl].max(axis=1) > 0)
-                if len(trans):   # translucent faces also pass on the other side's direct light
-                    Pt = pts[trans].reshape(-1, 3)
-                    Nt = -np.repeat(nrm[trans], k, axis=0)
-                    Et = _point_irradiance(result, Pt, Nt, caster, settings, offset, per_sample,
-                                           rng, rng.random((len(Pt), 2)))
-                    L[trans] += tau[fl[trans]] * Et.reshape(len(trans), k, 3).mean(axis=1) / np.pi
-                L += _indirect_at(result, face, centre, nrm, L_ind, E.max(axis=1) > 0, caster,
-                                  offset)
-                radiance[a:b] = L
+                ind = _indirect_at(result, face, centre, nrm, L_ind, E.max(axis=1) > 0, caster,
+                                   offset)
+                if irradiance:
+                    # Lighting only: the direct light arriving, plus the indirect light this side
+                    # reflects and transmits, divided by how much it reflects and transmits.
+                    albedo = rho[face] + tau[face]
+                    radiance[a:b] = E / np.pi + np.where(
+                        albedo > 0, ind / np.where(albedo > 0, albedo, 1.0), 0.0)
+                else:
+                    L = emission[face] + rho[face] * E / np.pi + ind
+                    trans = np.flatnonzero(tau[face].max(axis=1) > 0)
+                    if len(trans):   # translucent faces pass on the other side's direct light
+                        Pt = pts[trans].reshape(-1, 3)
+                        Nt = -np.repeat(nrm[trans], k, axis=0)
+                        Et = _point_irradiance(result, Pt, Nt, caster, settings, offset,
+                                               per_sample, rng, rng.random((len(Pt), 2)))
+                        L[trans] += (tau[face[trans]] * Et.reshape(len(trans), k, 3).mean(axis=1)
+                                     / np.pi)
+                    radiance[a:b] = L
                 done += b - a
                 report(f"lightmap {len(out) + 1}/{len(targets)}: {done}/{total} texels")
             image = np.zeros((tgt.height, tgt.width, 3))

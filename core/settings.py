@@ -98,6 +98,10 @@ class BakeSettings:
     lightmap_samples : int
         Shadow rays per texel and light (Blender lights with a size, emitting patches), shared
         among the texel's sample points: penumbrae get this many levels, and noise ∝ 1/√n.
+    lightmap_content : str
+        ``"RADIANCE"``: each texel holds the exitant radiance of its surface, what Cycles' COMBINED
+        bake shows; ``"IRRADIANCE"``: the light arriving (irradiance / π), without the surface's
+        colour or emission, for a "lightmap × albedo" material that keeps texture detail sharp.
     lightmap_max_size : int
         Largest lightmap side in texels; a bake that needs more is refused with the density that
         fits.
@@ -132,6 +136,7 @@ class BakeSettings:
     lightmap_padding: int = 2
     lightmap_supersampling: int = 4
     lightmap_samples: int = 64
+    lightmap_content: str = "RADIANCE"
     lightmap_max_size: int = 8192
 
     def __post_init__(self):
@@ -175,6 +180,8 @@ class BakeSettings:
             bad("lightmap_padding", "must be at least 1 texel")
         if int(self.lightmap_supersampling) < 1:
             bad("lightmap_supersampling", "must be at least 1")
+        if self.lightmap_content not in ("RADIANCE", "IRRADIANCE"):
+            bad("lightmap_content", "must be RADIANCE or IRRADIANCE")
         if int(self.lightmap_samples) < 1:
             bad("lightmap_samples", "must be at least 1")
         if not 16 <= int(self.lightmap_max_size) <= 65536:

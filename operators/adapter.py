@@ -957,9 +957,26 @@ def write_lightmaps(export, result, groups, targets, lightmaps, uv_name, save):
     return images, notes
 
 
-def _lightmap_display_material(source, image, uv_name, obj_name):
+def _base_color(tree, output):
+    """The socket or colour that feeds the surface's base colour (Principled 'Base Color',
+    Diffuse 'Color') behind ``output``: (socket or None, RGB tuple)."""
+    surface = output.inputs.get("Surface") if output is not None else None
+    if surface is None or not surface.is_linked:
+        return None, (0.8, 0.8, 0.8)
+    node = surface.links[0].from_node
+    for name in ("Base Color", "Color"):
+        sock = node.inputs.get(name)
+        if sock is not None and getattr(sock, "type", "") == "RGBA":
+            if sock.is_linked:
+                return sock.links[0].from_socket, (0.8, 0.8, 0.8)
+            return None, tuple(sock.default_value[:3])
+    return None, (0.8, 0.8, 0.8)
+
+
+def _lightmap_display_material(source, image, uv_name, obj_name, multiply=False):
     """A copy of ``source`` (or a new material) whose active output shows the lightmap:
-    UV Map → Image Texture (linear, extend) → Emission."""
+    UV Map → Image Texture (linear, extend) → Emission, or for an irradiance lightmap the
+    texture × the material's base colour (its texture, if one drives it) → Emission."""
     if source is not None:
         mat = source.copy()
         mat.name = f"{source.name} · {obj_name} lightmap"
@@ -987,7 +1004,20 @@ def _lightmap_display_material(source, image, uv_name, obj_name):
     uv.location, tex.location = (x, 300), (x + 200, 300)
     emit.location, out.location = (x + 500, 300), (x + 700, 300)
     tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
-    tree.links.new(tex.outputs["Color"], emit.inputs["Color"])
+    if multiply:
+        socket, rgb = _base_color(tree, previous)
+        mul = tree.nodes.new("ShaderNodeVectorMath")
+        mul.name = mul.label = NODE_PREFIX + "Lightmap × Albedo"
+        mul.operation = "MULTIPLY"
+        mul.location = (x + 350, 300)
+        tree.links.new(tex.outputs["Color"], mul.inputs[0])
+        if socket is not None:
+            tree.links.new(socket, mul.inputs[1])
+        else:
+            mul.inputs[1].default_value = rgb
+        tree.links.new(mul.outputs["Vector"], emit.inputs["Color"])
+    else:
+        tree.links.new(tex.outputs["Color"], emit.inputs["Color"])
     tree.links.new(emit.outputs["Emission"], out.inputs["Surface"])
     for node in tree.nodes:
         if node.bl_idname == "ShaderNodeOutputMaterial":
@@ -996,7 +1026,7 @@ def _lightmap_display_material(source, image, uv_name, obj_name):
     return mat
 
 
-def hook_lightmap_materials(groups, images, uv_name):
+def hook_lightmap_materials(groups, images, uv_name, multiply=False):
     """Show each object's lightmap in the viewport and renders without touching the user's
     materials: every material slot of the object gets, at object level, a display copy of its
     material (see :func:`_lightmap_display_material`). :func:`clear` puts the slots back and
@@ -1017,7 +1047,7 @@ def hook_lightmap_materials(groups, images, uv_name):
                 slots.append({"link": slot.link,
                               "object_material": (slot.material.name if slot.link == "OBJECT"
                                                   and slot.material else "")})
-                mat = _lightmap_display_material(original, image, layer, obj.name)
+                mat = _lightmap_display_material(original, image, layer, obj.name, multiply)
                 slot.link = "OBJECT"
                 slot.material = mat
             tag["lightmap_slots"] = slots

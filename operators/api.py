@@ -134,7 +134,8 @@ def bake(scene=None, progress=None, should_cancel=None, **kwargs):
         written = sorted(set(written) | {o.name for g in groups for _, o in g.objects})
     if out["material_hookup"]:
         if lightmaps:
-            adapter.hook_lightmap_materials(groups, images, out["lightmap_uv"])
+            adapter.hook_lightmap_materials(groups, images, out["lightmap_uv"],
+                                            multiply=settings.lightmap_content == "IRRADIANCE")
         else:
             adapter.hook_materials(hooked_objects, out["attribute_name"])
     report = dataclasses.replace(result.report, objects=tuple(written),

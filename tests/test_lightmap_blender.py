@@ -319,3 +319,23 @@ def test_the_cli_bakes_lightmaps(fresh_blend, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=str(out))
     image = bpy.data.images["RB Lightmap"]
     assert luminance(lightmap_oracle.read_image(image.name)).max() > 0
+
+
+def test_an_irradiance_lightmap_is_the_light_without_the_surface(fresh_blend):
+    """Content 'IRRADIANCE' holds the light arriving: the radiance lightmap divided by each
+    surface's reflectance; its display multiplies it with the base colour again."""
+    objects = demo.lightmap_room_scene()
+    kw = dict(output="LIGHTMAP", lightmap_shared=True, lightmap_density=8.0)
+    radiosity_baker.bake(bpy.context.scene, **kw)
+    radiance = lightmap_oracle.read_image("RB Lightmap")
+    radiosity_baker.bake(bpy.context.scene, lightmap_content="IRRADIANCE", material_hookup=True, **kw)
+    light = lightmap_oracle.read_image("RB Lightmap")
+    H, W = light.shape[:2]
+    for o in objects:
+        x, y, _ = lightmap_oracle.texel_world(o, UV, W, H)
+        rho = np.array(o.material_slots[0].material.diffuse_color[:3])
+        lit = luminance(light[y, x]) > 1e-3
+        assert np.allclose(light[y, x][lit] * rho, radiance[y, x][lit], rtol=2e-3, atol=1e-5), o.name
+        shown = o.material_slots[0].material
+        mul = shown.node_tree.nodes[adapter.NODE_PREFIX + "Lightmap × Albedo"]
+        assert mul.operation == "MULTIPLY" and tuple(mul.inputs[1].default_value) == pytest.approx(tuple(rho))
