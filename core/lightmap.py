@@ -480,6 +480,111 @@ def _move_out(caster, tri_normal, points, normals, tangent_u, reach, offset):
     return out, moved
 
 
+#: Seams are stitched between faces whose normals differ by less than this (a cylinder cut by a
+#: chart seam); across sharper creases (a cube's edges) the two sides' light differs anyway.
+_STITCH_COS = np.cos(np.radians(40.0))
+#: Stitching sweeps, and how strongly covered texels are held to their own value (padding
+#: texels are free).
+_STITCH_SWEEPS = 48
+_STITCH_HOLD = 0.05
+
+
+def seam_edges(geometry, target, shown_side=None):
+    """Edges where a surface runs on across a UV seam: triangles of ``target`` sharing a world
+    edge (the same two vertices) whose UVs there differ, on faces whose normals (of the shown
+    sides) differ by less than 40°.
+
+    Returns (uv_a (s, 2, 2), uv_b (s, 2, 2)): each seam edge's end points in both charts.
+    """
+    face = np.asarray(target.face, np.int64)
+    corner = np.asarray(target.corner, np.int64)
+    vid = geometry.faces[face[:, None], corner]                                   # (T, 3)
+    a_k, b_k = np.array([0, 1, 2]), np.array([1, 2, 0])
+    va, vb = vid[:, a_k].ravel(), vid[:, b_k].ravel()
+    tri = np.repeat(np.arange(len(face)), 3)
+    ka, kb = np.tile(a_k, len(face)), np.tile(b_k, len(face))
+    lo, hi = np.minimum(va, vb), np.maximum(va, vb)
+    key = lo * (int(vid.max(initial=0)) + 1) + hi
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    pair = np.flatnonzero(k[1:] == k[:-1])
+    i, j = order[pair], order[pair + 1]
+    if not len(i):
+        return np.zeros((0, 2, 2)), np.zeros((0, 2, 2))
+    uv = np.asarray(target.uv, np.float64)
+    # End points in the same world order on both sides.
+    same = va[i] == va[j]
+    ua = np.stack([uv[tri[i], ka[i]], uv[tri[i], kb[i]]], axis=1)
+    ub_fwd = np.stack([uv[tri[j], ka[j]], uv[tri[j], kb[j]]], axis=1)
+    ub = np.where(same[:, None, None], ub_fwd, ub_fwd[:, ::-1])
+    seam = np.abs(ua - ub).max(axis=(1, 2)) > 1e-6
+    normal, _ = geometry.face_normals_and_areas()
+    n = normal[face]
+    if shown_side is not None:
+        n = n * (1 - 2 * np.asarray(shown_side, np.float64))[:, None]
+    smooth = np.einsum("ij,ij->i", n[tri[i]], n[tri[j]]) > _STITCH_COS
+    keep = seam & smooth & (face[tri[i]] != face[tri[j]])
+    return ua[keep], ub[keep]
+
+
+def _bilinear_taps(uv, width, height):
+    """Blender's linear image lookup at ``uv`` (n, 2): (texel index (n, 4), weights (n, 4))."""
+    px = uv[:, 0] * width - 0.5
+    py = uv[:, 1] * height - 0.5
+    x0, y0 = np.floor(px).astype(np.int64), np.floor(py).astype(np.int64)
+    fx, fy = px - x0, py - y0
+    xs = np.clip(np.stack([x0, x0 + 1, x0, x0 + 1], axis=1), 0, width - 1)
+    ys = np.clip(np.stack([y0, y0, y0 + 1, y0 + 1], axis=1), 0, height - 1)
+    w = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
+    return ys * width + xs, w
+
+
+def stitch_seams(image, mask, uv_a, uv_b):
+    """Make both sides of every seam show the same light under bilinear filtering.
+
+    Points along each seam edge are looked up in both charts; a few relaxation sweeps move the
+    texels under the lookups (the padding freely, covered texels held to their own value) until
+    the two sides agree. image : (H, W, C); mask : (H, W) covered texels. Returns a new image.
+    """
+    H, W = mask.shape
+    if not len(uv_a):
+        return image
+    length = np.maximum(np.linalg.norm((uv_a[:, 1] - uv_a[:, 0]) * [W, H], axis=1),
+                        np.linalg.norm((uv_b[:, 1] - uv_b[:, 0]) * [W, H], axis=1))
+    count = np.maximum(2, np.ceil(2 * length).astype(np.int64) + 1)
+    e = np.repeat(np.arange(len(uv_a)), count)
+    t = (np.arange(len(e)) - np.repeat(np.cumsum(count) - count, count) + 0.5) / np.repeat(count, count)
+    t = t[:, None]
+    pa = uv_a[e, 0] * (1 - t) + uv_a[e, 1] * t
+    pb = uv_b[e, 0] * (1 - t) + uv_b[e, 1] * t
+    ia, wa = _bilinear_taps(pa, W, H)
+    ib, wb = _bilinear_taps(pb, W, H)
+    flat = np.array(image, np.float64).reshape(H * W, -1)
+    original = flat.copy()
+    hold = np.where(mask.ravel(), _STITCH_HOLD, 0.0)[:, None]
+    idx = np.concatenate([ia.ravel(), ib.ravel()])
+    for _ in range(_STITCH_SWEEPS):
+        va = np.einsum("nk,nkc->nc", wa, flat[ia])
+        vb = np.einsum("nk,nkc->nc", wb, flat[ib])
+        mid = 0.5 * (va + vb)
+        # Each lookup asks its texels to move by (target − value), weighted by their share.
+        na = (wa ** 2).sum(axis=1, keepdims=True)
+        nb = (wb ** 2).sum(axis=1, keepdims=True)
+        da = wa[..., None] * ((mid - va) / np.maximum(na, 1e-12))[:, None, :]
+        db = wb[..., None] * ((mid - vb) / np.maximum(nb, 1e-12))[:, None, :]
+        w_all = np.concatenate([wa.ravel(), wb.ravel()])
+        d_all = np.concatenate([da.reshape(-1, flat.shape[1]), db.reshape(-1, flat.shape[1])])
+        acc = np.zeros_like(flat)
+        wsum = np.zeros(len(flat))
+        np.add.at(acc, idx, d_all * w_all[:, None])
+        np.add.at(wsum, idx, w_all)
+        touched = wsum > 0
+        step = np.where(touched[:, None], acc / np.maximum(wsum, 1e-12)[:, None], 0.0)
+        flat = flat + 0.5 * step
+        flat = flat - hold * (flat - original) * touched[:, None]
+    return np.maximum(flat, 0.0).reshape(image.shape)
+
+
 def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
                    progress: Optional[Callable[[float, str], None]] = None,
                    should_cancel: Optional[Callable[[], bool]] = None,
@@ -601,6 +706,7 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
             image[tex.y, tex.x] = radiance
             mask = tex.mask(tgt.width, tgt.height)
             image = dilate(image, mask, max(int(settings.lightmap_padding), 2) + 2)
+            image = stitch_seams(image, mask, *seam_edges(geo, tgt, result.shown_side(tface)))
             if not np.isfinite(image).all():   # never write NaN: a bug, not bad input
                 raise FloatingPointError("Non-finite lightmap texel computed; nothing was written")
             out.append(Lightmap(image.astype(np.float32), mask, moved_total,

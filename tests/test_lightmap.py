@@ -238,3 +238,59 @@ def test_samples_under_a_box_are_moved_out_and_enclosed_texels_stay_dark():
         rim = inside & (gap < 0.7 / 16)
         assert rim.sum() >= 4
         assert luminance(lm.image[tex.y[rim], tex.x[rim]]).min() > 0.2 * floor_mean
+
+
+def _tube(center, radius, z0, z1, segments=24, rings=3):
+    """A welded tube without caps around a vertical axis, normals outward: (vertices, quads)."""
+    theta = 2 * np.pi * np.arange(segments) / segments
+    z = np.linspace(z0, z1, rings + 1)
+    verts = np.array([(center[0] + radius * np.cos(t), center[1] + radius * np.sin(t), h)
+                      for h in z for t in theta])
+    k, r = np.meshgrid(np.arange(segments), np.arange(rings))
+    k, r = k.ravel(), r.ravel()
+    k1 = (k + 1) % segments
+    return verts, np.stack([r * segments + k, r * segments + k1, (r + 1) * segments + k1,
+                            (r + 1) * segments + k], axis=1)
+
+
+def test_both_sides_of_a_uv_seam_agree(monkeypatch):
+    """A welded tube must be cut somewhere to lie flat: along that seam, the light looked up
+    bilinearly in one chart equals the other chart's within 2 % (stitched), where the unstitched
+    texels differ by more."""
+    from radiosity_baker.core import lightmap as lm_mod
+    specs, mats = ds.shadow_room(1, 1)
+    specs = [s for s in specs if not s.name.startswith("Box")]
+    v, q = _tube((1.5, 1.1), 0.35, 0.0, 1.2)
+    specs.append(ds.MeshSpec("Tube", v, q, "Box"))
+    light = Lights.concat([{"names": "Bulb", "kind": POINT, "position": (2.6, 2.2, 1.4),
+                            "direction": (0.0, 0.0, -1.0), "axis_u": (1.0, 0.0, 0.0),
+                            "axis_v": (0.0, 1.0, 0.0), "power": (300.0, 300.0, 300.0),
+                            "radius": 0.1}])
+    st = BakeSettings(lightmap_density=48.0)
+    result = bake_scene(ds.to_scene(specs, mats, light), st)
+    tube = result.scene.geometry.object_names.index("Tube")
+    target, _ = unwrap_objects(result.scene.geometry, [tube], st)
+    ua, ub = lm_mod.seam_edges(result.scene.geometry, target,
+                               result.shown_side(target.face))
+    assert len(ua) >= 3                      # the tube's cut runs up its rings
+
+    def mismatch(image):
+        t = np.linspace(0.05, 0.95, 19)[:, None, None]
+        pa = (ua[None, :, 0] * (1 - t) + ua[None, :, 1] * t).reshape(-1, 2)
+        pb = (ub[None, :, 0] * (1 - t) + ub[None, :, 1] * t).reshape(-1, 2)
+        H, W = image.shape[:2]
+        ia, wa = lm_mod._bilinear_taps(pa, W, H)
+        ib, wb = lm_mod._bilinear_taps(pb, W, H)
+        flat = image.reshape(H * W, 3)
+        la = luminance(np.einsum("nk,nkc->nc", wa, flat[ia]))
+        lb = luminance(np.einsum("nk,nkc->nc", wb, flat[ib]))
+        return np.abs(la - lb) / np.maximum(0.5 * (la + lb), 1e-12)
+
+    stitched = bake_lightmaps(result, [target], st)[0]
+    monkeypatch.setattr(lm_mod, "stitch_seams", lambda image, mask, a, b: image)
+    plain = bake_lightmaps(result, [target], st)[0]
+    assert mismatch(stitched.image).max() <= 0.02, mismatch(stitched.image).max()
+    assert mismatch(plain.image).max() > 0.02      # the test can tell
+    # Stitching only evens out the seam: the rest of the image is the same light.
+    far = np.abs(stitched.image - plain.image).max(axis=2) > 1e-9
+    assert far.sum() < 0.1 * stitched.mask.sum()
