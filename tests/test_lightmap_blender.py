@@ -339,3 +339,22 @@ def test_an_irradiance_lightmap_is_the_light_without_the_surface(fresh_blend):
         shown = o.material_slots[0].material
         mul = shown.node_tree.nodes[adapter.NODE_PREFIX + "Lightmap × Albedo"]
         assert mul.operation == "MULTIPLY" and tuple(mul.inputs[1].default_value) == pytest.approx(tuple(rho))
+
+
+def test_a_lightmap_bake_cancelled_while_lighting_texels_writes_nothing(fresh_blend):
+    from radiosity_baker.core.errors import BakeCancelled
+    demo.lightmap_room_scene()
+    before = blend_hash()
+    images = sorted(i.name for i in bpy.data.images)
+    seen = []
+
+    def progress(fraction, message):
+        seen.append((fraction, message))
+
+    with pytest.raises(BakeCancelled):
+        radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_density=8.0,
+                             progress=progress,
+                             should_cancel=lambda: any("lightmap" in m for _, m in seen))
+    assert any(f >= 0.8 and "lightmap" in m for f, m in seen)
+    assert blend_hash() == before
+    assert sorted(i.name for i in bpy.data.images) == images
