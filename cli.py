@@ -35,8 +35,9 @@ def _parser():
                    "of this name")
     p.add_argument("--lightmap-shared", action="store_true",
                    help="one lightmap image for all objects")
-    p.add_argument("--lightmap-save", choices=["pack", "exr"], default="pack",
-                   help="pack the lightmaps into the .blend or save them as OpenEXR beside it")
+    p.add_argument("--lightmap-save", choices=["pack", "exr", "exr-half"], default="pack",
+                   help="pack the lightmaps into the .blend or save them as OpenEXR (32-bit or "
+                   "half float) beside it")
     p.add_argument("--attribute-name", default="Radiosity")
     p.add_argument("--report", metavar="JSON", help="write the bake report as JSON")
     for f in dataclasses.fields(BakeSettings):
@@ -85,7 +86,7 @@ def main(argv=None):
                 print(f"radiosity-bake: error: cannot open {args.input}: {exc}", file=sys.stderr)
                 return 1
 
-        if args.lightmap_save == "exr":
+        if args.lightmap_save != "pack":
             # OpenEXR lightmaps go to 'lightmaps/' beside the .blend written.
             bpy.ops.wm.save_as_mainfile(filepath=str(args.output))
 
@@ -97,7 +98,7 @@ def main(argv=None):
             output=("REFINED_COPY" if args.refined_copy
                     else (args.target or "attribute").upper().replace("-", "_")),
             attribute_name=args.attribute_name, lightmap_uv=args.lightmap_uv,
-            lightmap_shared=args.lightmap_shared, lightmap_save=args.lightmap_save.upper(),
+            lightmap_shared=args.lightmap_shared, lightmap_save=args.lightmap_save.upper().replace("-", "_"),
             material_hookup=args.material_hookup or bool(args.render), **settings)
     except RadiosityError as exc:
         print(f"radiosity-bake: error: {exc}", file=sys.stderr)

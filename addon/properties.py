@@ -129,8 +129,10 @@ def setting_props():
         "lightmap_save": EnumProperty(
             name="Store", description="Where the lightmap images go",
             items=[("PACK", "Pack into .blend", "OpenEXR data packed into the .blend file"),
-                   ("EXR", "OpenEXR beside .blend", "Files in a 'lightmaps' folder next to the "
-                    "saved .blend (packed when the file is not saved yet)")], default="PACK"),
+                   ("EXR", "OpenEXR beside .blend", "32-bit float files in a 'lightmaps' folder "
+                    "next to the saved .blend (packed when the file is not saved yet)"),
+                   ("EXR_HALF", "Half-Float OpenEXR beside .blend", "As OpenEXR, at half the "
+                    "size (16-bit floats: about 3 significant digits)")], default="PACK"),
         "attribute_name": StringProperty(name="Attribute", description="Name of the color "
                                          "attribute the bake writes", default="Radiosity"),
         "material_hookup": BoolProperty(

@@ -891,16 +891,33 @@ def _safe_filename(name):
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
 
 
-def write_lightmaps(export, result, groups, targets, lightmaps, uv_name, save):
-    """Write the UV layers (where xatlas made them), the images (packed, or saved as OpenEXR
-    beside the .blend) and the tags Clear and re-bakes read.
+def _save_half_exr(image, path, scene):
+    """Write ``image`` as a half-float OpenEXR file (through the scene's output settings, which
+    are put back) and point the image at it. EXR is written linear: no view transform."""
+    settings = scene.render.image_settings
+    saved = (settings.file_format, settings.color_depth, settings.exr_codec)
+    try:
+        settings.file_format = "OPEN_EXR"
+        settings.color_depth = "16"
+        settings.exr_codec = "ZIP"
+        image.save_render(path, scene=scene)
+    finally:
+        settings.file_format, settings.color_depth, settings.exr_codec = saved
+    image.filepath_raw = path
+    image.source = "FILE"
+    image.reload()
 
-    save : "PACK" or "EXR". Returns (images, notes).
+
+def write_lightmaps(export, result, groups, targets, lightmaps, uv_name, save, scene=None):
+    """Write the UV layers (where xatlas made them), the images (packed, or saved as OpenEXR
+    beside the .blend, 32-bit or half float) and the tags Clear and re-bakes read.
+
+    save : "PACK", "EXR" or "EXR_HALF". Returns (images, notes).
     """
     import os
 
     notes = []
-    if save == "EXR" and not bpy.data.filepath:
+    if save != "PACK" and not bpy.data.filepath:
         notes.append("The .blend is not saved yet, so the lightmaps were packed into it instead "
                      "of saved beside it as OpenEXR")
         save = "PACK"
@@ -924,19 +941,27 @@ def write_lightmaps(export, result, groups, targets, lightmaps, uv_name, save):
                                         float_buffer=True)
             image[TAG] = {"created": True}
             image.use_fake_user = True   # kept in the file without a material using it
+        if save == "PACK" and image.source == "FILE" and image.packed_file is None:
+            # Saved as a file by an earlier bake: back to an image of its own pixels.
+            image.source = "GENERATED"
+            image.generated_width, image.generated_height = g.width, g.height
+            image.use_generated_float = True
         image.colorspace_settings.name = "Non-Color"
         rgba = np.ones((g.height, g.width, 4), np.float32)
         rgba[..., :3] = lm.image
         image.pixels.foreach_set(rgba.ravel())
-        if save == "EXR":
+        if save in ("EXR", "EXR_HALF"):
             folder = bpy.path.abspath("//" + LIGHTMAP_FOLDER)
             os.makedirs(folder, exist_ok=True)
             path = os.path.join(folder, _safe_filename(g.image_name) + ".exr")
             if image.packed_file is not None:
                 image.unpack(method="REMOVE")
-            image.filepath_raw = path
-            image.file_format = "OPEN_EXR"
-            image.save()
+            if save == "EXR":
+                image.filepath_raw = path
+                image.file_format = "OPEN_EXR"
+                image.save()
+            else:
+                _save_half_exr(image, path, scene)
             image.filepath = bpy.path.relpath(path)
         else:
             image.file_format = "OPEN_EXR"

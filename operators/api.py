@@ -23,7 +23,7 @@ OUTPUT_OPTIONS = {"selected_only": False, "output": "ATTRIBUTE", "attribute_name
                   "lightmap_shared": False, "lightmap_save": "PACK"}
 #: What a bake writes: colour attributes, refined copies, lightmaps, or attributes and lightmaps.
 OUTPUTS = ("ATTRIBUTE", "REFINED_COPY", "LIGHTMAP", "BOTH")
-LIGHTMAP_SAVE = ("PACK", "EXR")
+LIGHTMAP_SAVE = ("PACK", "EXR", "EXR_HALF")
 
 
 def split_options(kwargs):
@@ -47,7 +47,7 @@ def split_options(kwargs):
     if not str(out["lightmap_uv"]).strip():
         raise InvalidSettingsError("lightmap_uv must not be empty")
     if out["lightmap_save"] not in LIGHTMAP_SAVE:
-        raise InvalidSettingsError(f"lightmap_save = {out['lightmap_save']!r}: must be PACK or EXR")
+        raise InvalidSettingsError(f"lightmap_save = {out['lightmap_save']!r}: must be PACK, EXR or EXR_HALF")
     return settings, out
 
 
@@ -81,7 +81,8 @@ def bake(scene=None, progress=None, should_cancel=None, **kwargs):
         attributes and lightmaps), ``attribute_name``, ``material_hookup`` (show the result in
         the viewport and renders), ``lightmap_uv`` (the lightmap UV map: made with xatlas, or
         the user's own if one of that name exists), ``lightmap_shared`` (one atlas image for
-        all objects), ``lightmap_save`` ('PACK' into the .blend or 'EXR' beside it).
+        all objects), ``lightmap_save`` ('PACK' into the .blend, or OpenEXR files beside it: 'EXR' 32-bit,
+        'EXR_HALF' half float).
 
     Raises
     ------
@@ -129,7 +130,8 @@ def bake(scene=None, progress=None, should_cancel=None, **kwargs):
         hooked_objects = [obj for _, obj in export.targets if obj.name in written]
     if lightmaps:
         images, more = adapter.write_lightmaps(export, result, groups, targets, maps,
-                                               out["lightmap_uv"], out["lightmap_save"])
+                                               out["lightmap_uv"], out["lightmap_save"],
+                                               ctx.scene)
         notes += more
         written = sorted(set(written) | {o.name for g in groups for _, o in g.objects})
     if out["material_hookup"]:

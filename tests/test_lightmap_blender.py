@@ -358,3 +358,28 @@ def test_a_lightmap_bake_cancelled_while_lighting_texels_writes_nothing(fresh_bl
     assert any(f >= 0.8 and "lightmap" in m for f, m in seen)
     assert blend_hash() == before
     assert sorted(i.name for i in bpy.data.images) == images
+
+
+def test_half_float_exr_lightmaps_leave_the_scenes_output_settings_alone(fresh_blend, tmp_path):
+    demo.lightmap_room_scene()
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "room.blend"))
+    out = bpy.context.scene.render.image_settings
+    before = (out.file_format, out.color_depth)
+    radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_shared=True,
+                         lightmap_density=8.0)
+    full = lightmap_oracle.read_image("RB Lightmap")
+    report = radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_shared=True,
+                                  lightmap_density=8.0, lightmap_save="EXR_HALF")
+    file = tmp_path / "lightmaps" / "RB_Lightmap.exr"
+    assert file.is_file()
+    assert (out.file_format, out.color_depth) == before
+    half = lightmap_oracle.read_image(report.lightmaps[0])
+    lit = full > 1e-2
+    assert np.allclose(half[lit], full[lit], rtol=2e-3)     # 16-bit floats, linear
+    assert not np.array_equal(half, full)
+    # Packed again: the image holds the full-precision texels, not the file's.
+    radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_shared=True,
+                         lightmap_density=8.0, lightmap_save="PACK")
+    image = bpy.data.images["RB Lightmap"]
+    assert image.packed_file is not None
+    assert np.array_equal(lightmap_oracle.read_image(image.name), full)
