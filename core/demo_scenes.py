@@ -175,6 +175,21 @@ def _box_on_floor(name, x0, y0, x1, y1, height, material="Box"):
     return MeshSpec(name, verts, np.arange(20).reshape(5, 4), material)
 
 
+def tube(center, radius, z0, z1, segments=20, rings=4):
+    """A welded tube without caps around the vertical axis through ``center`` (x, y), normals
+    outward: (vertices (segments·(rings + 1), 3), quads (segments·rings, 4))."""
+    theta = 2 * np.pi * np.arange(segments) / segments
+    z = np.linspace(z0, z1, rings + 1)
+    verts = np.array([(center[0] + radius * np.cos(t), center[1] + radius * np.sin(t), h)
+                      for h in z for t in theta])
+    k, r = np.meshgrid(np.arange(segments), np.arange(rings))
+    k, r = k.ravel(), r.ravel()
+    k1 = (k + 1) % segments
+    # (around, up) winds outward: tangent × z = radial direction.
+    return verts, np.stack([r * segments + k, r * segments + k1, (r + 1) * segments + k1,
+                            (r + 1) * segments + k], axis=1)
+
+
 def room_walls(size):
     """Corners (4, 3) of the six inward-facing walls of a box room ``size`` = (x, y, z) with a
     corner at the origin: name → corners, in the order Floor, Front, Back, Left, Right, Ceiling."""

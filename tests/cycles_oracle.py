@@ -105,6 +105,25 @@ def _to_original_corners(original, tri, values):
     return sums / np.maximum(counts, 1)[:, None]
 
 
+def cycles_settings(scene, samples, seed=0):
+    """Unbiased Cycles CPU settings for reference bakes: no adaptive sampling (it stops bakes
+    early), no denoising, no clamping (Cycles clamps indirect samples at 10 by default, which
+    darkens a scene lit by a bright emitter: the Cornell light has radiance 17), deep bounces,
+    and a one-texel box filter for the anti-aliasing jitter."""
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = samples
+    scene.cycles.seed = seed
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.use_denoising = False
+    scene.cycles.sample_clamp_direct = 0.0
+    scene.cycles.sample_clamp_indirect = 0.0
+    scene.cycles.max_bounces = 64
+    scene.cycles.diffuse_bounces = 64
+    scene.cycles.pixel_filter_type = "BOX"
+    scene.cycles.filter_width = 1.0
+
+
 def bake_corner_radiance(blender_objects, samples=256, seed=0):
     """Bake COMBINED with Cycles (CPU) and return exitant radiance per vertex.
 
@@ -121,18 +140,7 @@ def bake_corner_radiance(blender_objects, samples=256, seed=0):
     triangles, the mean of the triangles that share the corner).
     """
     scene = bpy.context.scene
-    scene.render.engine = "CYCLES"
-    scene.cycles.device = "CPU"
-    scene.cycles.samples = samples
-    scene.cycles.use_adaptive_sampling = False
-    scene.cycles.use_denoising = False
-    scene.cycles.seed = seed
-    # Cycles clamps indirect samples at 10 by default, which darkens a scene lit by a bright
-    # emitter (the Cornell light has radiance 17): the oracle must be unbiased.
-    scene.cycles.sample_clamp_direct = 0.0
-    scene.cycles.sample_clamp_indirect = 0.0
-    scene.cycles.max_bounces = 64
-    scene.cycles.diffuse_bounces = 64
+    cycles_settings(scene, samples, seed)
     scene.cycles.filter_width = 0.01  # no sub-texel jitter: sample exactly the texel centre
     scene.render.bake.margin = 0
 

@@ -5,22 +5,7 @@ import bpy
 import numpy as np
 
 from radiosity_baker.core.lightmap import rasterize
-
-
-def cycles_settings(scene, samples, seed=0):
-    """Unbiased Cycles CPU settings: no adaptive sampling, denoising or clamping; deep bounces."""
-    scene.render.engine = "CYCLES"
-    scene.cycles.device = "CPU"
-    scene.cycles.samples = samples
-    scene.cycles.seed = seed
-    scene.cycles.use_adaptive_sampling = False
-    scene.cycles.use_denoising = False
-    scene.cycles.sample_clamp_direct = 0.0
-    scene.cycles.sample_clamp_indirect = 0.0
-    scene.cycles.max_bounces = 64
-    scene.cycles.diffuse_bounces = 64
-    scene.cycles.pixel_filter_type = "BOX"
-    scene.cycles.filter_width = 1.0
+from cycles_oracle import cycles_settings
 
 
 def bake_image(objects, uv_name, width, height, samples, seed=0):

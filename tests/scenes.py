@@ -1,10 +1,9 @@
 """Small Blender scenes built in the tests (each test starts from a fresh file)."""
-import math
 
 import bpy
 import numpy as np
 
-from radiosity_baker.core.demo_scenes import grid_quad, room_walls
+from radiosity_baker.core.demo_scenes import grid_quad, room_walls, tube
 from radiosity_baker.operators.demo import black_world, mesh_object, new_material
 
 
@@ -73,17 +72,7 @@ def pyramid(name, base, apex, material, n=6):
 
 def open_cylinder(name, center, radius, z0, z1, material, segments=20, rings=4):
     """A tube without caps around the vertical axis through ``center`` (x, y), normals outward."""
-    theta = 2 * math.pi * np.arange(segments) / segments
-    z = np.linspace(z0, z1, rings + 1)
-    verts = np.array([(center[0] + radius * math.cos(t), center[1] + radius * math.sin(t), h)
-                      for h in z for t in theta])
-    k, r = np.meshgrid(np.arange(segments), np.arange(rings))
-    k, r = k.ravel(), r.ravel()
-    k1 = (k + 1) % segments
-    # (around, up) winds outward: tangent × z = radial direction.
-    faces = np.stack([r * segments + k, r * segments + k1, (r + 1) * segments + k1,
-                      (r + 1) * segments + k], axis=1)
-    return mesh_object(name, verts, faces, material)
+    return mesh_object(name, *tube(center, radius, z0, z1, segments, rings), material)
 
 
 def translucent_material(name, reflectance, transmittance, fac=0.5):

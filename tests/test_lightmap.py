@@ -240,19 +240,6 @@ def test_samples_under_a_box_are_moved_out_and_enclosed_texels_stay_dark():
         assert luminance(lm.image[tex.y[rim], tex.x[rim]]).min() > 0.2 * floor_mean
 
 
-def _tube(center, radius, z0, z1, segments=24, rings=3):
-    """A welded tube without caps around a vertical axis, normals outward: (vertices, quads)."""
-    theta = 2 * np.pi * np.arange(segments) / segments
-    z = np.linspace(z0, z1, rings + 1)
-    verts = np.array([(center[0] + radius * np.cos(t), center[1] + radius * np.sin(t), h)
-                      for h in z for t in theta])
-    k, r = np.meshgrid(np.arange(segments), np.arange(rings))
-    k, r = k.ravel(), r.ravel()
-    k1 = (k + 1) % segments
-    return verts, np.stack([r * segments + k, r * segments + k1, (r + 1) * segments + k1,
-                            (r + 1) * segments + k], axis=1)
-
-
 def test_both_sides_of_a_uv_seam_agree(monkeypatch):
     """A welded tube must be cut somewhere to lie flat: along that seam, the light looked up
     bilinearly in one chart equals the other chart's within 2 % (stitched), where the unstitched
@@ -260,7 +247,7 @@ def test_both_sides_of_a_uv_seam_agree(monkeypatch):
     from radiosity_baker.core import lightmap as lm_mod
     specs, mats = ds.shadow_room(1, 1)
     specs = [s for s in specs if not s.name.startswith("Box")]
-    v, q = _tube((1.5, 1.1), 0.35, 0.0, 1.2)
+    v, q = ds.tube((1.5, 1.1), 0.35, 0.0, 1.2, segments=24, rings=3)
     specs.append(ds.MeshSpec("Tube", v, q, "Box"))
     light = Lights.concat([{"names": "Bulb", "kind": POINT, "position": (2.6, 2.2, 1.4),
                             "direction": (0.0, 0.0, -1.0), "axis_u": (1.0, 0.0, 0.0),
