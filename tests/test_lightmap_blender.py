@@ -50,13 +50,29 @@ def test_lightmap_matches_cycles_texel_by_texel(fresh_blend):
     assert report.lightmap_texels == len(x)
     err = relative_rmse(ours[y, x], cyc[y, x])
     assert err <= 0.05, f"lightmap vs Cycles 256 spp: {err:.2%}"
+    # Most of that is where the two differ on purpose: a floor texel whose footprint runs under
+    # a box wall is moved out and shows the light beside the box, where Cycles averages in the
+    # dark under it (a dark fringe under bilinear filtering). Away from those the error is
+    # Cycles' own noise (2.8 % at 256 spp) and little else.
+    fx, fy, fw = texels["Floor"]
+    step = 1.0 / density
+    contact = np.zeros(len(fx), bool)
+    for x0, y0, x1, y1 in [(0.7, 0.8, 1.3, 1.4), (1.8, 1.6, 2.2, 2.3)]:
+        near = (fw[:, 0] > x0 - step) & (fw[:, 0] < x1 + step) & \
+            (fw[:, 1] > y0 - step) & (fw[:, 1] < y1 + step)
+        deep = (fw[:, 0] > x0 + step) & (fw[:, 0] < x1 - step) & \
+            (fw[:, 1] > y0 + step) & (fw[:, 1] < y1 - step)
+        contact |= near & ~deep
+    away = np.ones((H, W), bool)
+    away[fy[contact], fx[contact]] = False
+    keep = away[y, x]
+    assert relative_rmse(ours[y, x][keep], cyc[y, x][keep]) <= 0.04
+    assert luminance(ours[fy, fx][contact]).mean() >= luminance(cyc[fy, fx][contact]).mean()
     # A wrong layout (texels of one place compared with another's) would be far off.
     assert relative_rmse(ours[y, x], cyc[y, x][::-1]) > 0.2
     # Box A (x 0.7–1.3, y 0.8–1.4, 0.6 m tall) throws its shadow towards −x on the floor:
     # the profile along x through its middle falls at the same place in both bakes.
-    fx, fy, fw = texels["Floor"]
     strip = (fw[:, 1] > 0.95) & (fw[:, 1] < 1.25) & (fw[:, 0] < 0.69)
-    step = 1.0 / density
     cx, p_ours = _profile(fw[strip, 0], luminance(ours[fy, fx][strip]), 0.1, 0.69, step)
     _, p_cyc = _profile(fw[strip, 0], luminance(cyc[fy, fx][strip]), 0.1, 0.69, step)
     top, bottom = p_cyc[:3].mean(), p_cyc[-3:].mean()
