@@ -885,6 +885,9 @@ def _write_uv_layer(mesh, uv_name, loops, uv):
     ok = loops >= 0
     data[loops[ok]] = uv[ok]
     layer.data.foreach_set("uv", data.ravel())
+    # A corner two triangles of one face put in different charts (xatlas cut a warped quad or
+    # an n-gon): Blender keeps one UV per corner, so one triangle shows misplaced texels.
+    return int((np.abs(data[loops[ok]] - uv[ok]) > 1e-6).any(axis=1).sum())
 
 
 def _safe_filename(name):
@@ -928,7 +931,12 @@ def write_lightmaps(export, result, groups, targets, lightmaps, uv_name, save, s
             for k, obj in g.objects:
                 sel = np.flatnonzero(geo.face_object[target.face] == k)
                 loops = geo.face_loops[target.face[sel][:, None], target.corner[sel]]
-                _write_uv_layer(obj.data, uv_name, loops, target.uv[sel])
+                split = _write_uv_layer(obj.data, uv_name, loops, target.uv[sel])
+                if split:
+                    notes.append(f"Object '{obj.name}': {split} face corner(s) lie on a lightmap "
+                                 "chart seam inside one face (a warped quad or n-gon): part of "
+                                 "that face shows another place's light; triangulate the object "
+                                 "for an exact lightmap")
         image = bpy.data.images.get(g.image_name)
         if image is not None and (image.get(TAG) is None or tuple(image.size) != (g.width, g.height)):
             if image.get(TAG) is None:
