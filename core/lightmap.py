@@ -208,9 +208,11 @@ def rasterize(pixels: np.ndarray, width: int, height: int, chunk: int = 1 << 22)
                   int(inside_both.sum()))
 
 
-def dilate(image: np.ndarray, mask: np.ndarray, texels: int) -> np.ndarray:
+def dilate(image: np.ndarray, mask: np.ndarray, texels: int, fill_rest: bool = False) -> np.ndarray:
     """Spread covered texels (``mask``) ``texels`` rings outwards: each uncovered texel next to
-    covered ones takes their mean (8-neighbourhood). Covered texels are unchanged.
+    covered ones takes their mean (8-neighbourhood). Covered texels are unchanged. With
+    ``fill_rest`` the background still left takes the mean of the covered texels, so that deep
+    mip-map levels, which average whole blocks of the atlas, do not darken towards black.
 
     image : (H, W, C) float; mask : (H, W) bool. Returns a new (H, W, C) array.
     """
@@ -233,6 +235,8 @@ def dilate(image: np.ndarray, mask: np.ndarray, texels: int) -> np.ndarray:
             break
         out[grow] = acc[grow] / cnt[grow, None]
         filled |= grow
+    if fill_rest and mask.any():
+        out[~filled] = out[mask].mean(axis=0)
     return out
 
 
@@ -705,7 +709,7 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
             image = np.zeros((tgt.height, tgt.width, 3))
             image[tex.y, tex.x] = radiance
             mask = tex.mask(tgt.width, tgt.height)
-            image = dilate(image, mask, max(int(settings.lightmap_padding), 2) + 2)
+            image = dilate(image, mask, max(int(settings.lightmap_padding), 2) + 2, fill_rest=True)
             image = stitch_seams(image, mask, *seam_edges(geo, tgt, result.shown_side(tface)))
             if not np.isfinite(image).all():   # never write NaN: a bug, not bad input
                 raise FloatingPointError("Non-finite lightmap texel computed; nothing was written")

@@ -93,6 +93,10 @@ def test_dilate_fills_the_padding_and_keeps_covered_texels():
     assert np.allclose(out[1, 2], (img[2, 2] + img[2, 3]) / 2)
     assert (out[0] == 0).all() and (out[:, 0] == 0).all()      # one ring only
     assert np.isfinite(dilate(img, mask, 10)).all() and (dilate(img, mask, 10) > 0).any(axis=2).all()
+    # The rest of the background takes the covered texels' mean (deep mip levels stay lit).
+    rest = dilate(img, mask, 1, fill_rest=True)
+    assert np.array_equal(rest[:, 1:5][1:5], out[:, 1:5][1:5])
+    assert np.allclose(rest[0, 0], img[2:4, 2:4].reshape(-1, 3).mean(axis=0))
 
 
 def test_an_atlas_too_big_is_refused_with_the_density_that_fits():
@@ -164,8 +168,8 @@ def test_lightmap_texels_agree_with_the_solution_and_stay_finite():
     assert luminance(ours[room]).mean() == pytest.approx(luminance(ref[room]).mean(), rel=0.02)
     _, area = geo.face_normals_and_areas()
     assert lm.mask.sum() == pytest.approx(area.sum() * 16.0 ** 2, rel=0.1)
-    # The dilated padding carries light, the far background stays black.
-    assert luminance(lm.image[~lm.mask]).max() > 0
+    # The padding and the background carry light: no black for filtering or mip-maps to fetch.
+    assert luminance(lm.image[~lm.mask]).min() > 0
 
 
 def luminance(rgb):
