@@ -83,78 +83,24 @@ def test_lightmap_matches_cycles_texel_by_texel(fresh_blend):
         assert abs(a - b) <= 2 * step, f"{frac:.0%} level: ours {a:.3f} m, Cycles {b:.3f} m"
 
 
-def _bilinear(image, uv):
-    """Blender's Linear image interpolation (texel centres at (i + ½) / size, extend)."""
-    H, W = image.shape[:2]
-    px = uv[:, 0] * W - 0.5
-    py = uv[:, 1] * H - 0.5
-    x0, y0 = np.floor(px).astype(int), np.floor(py).astype(int)
-    fx, fy = (px - x0)[:, None], (py - y0)[:, None]
-
-    def at(x, y):
-        return image[np.clip(y, 0, H - 1), np.clip(x, 0, W - 1)]
-
-    return ((1 - fx) * (1 - fy) * at(x0, y0) + fx * (1 - fy) * at(x0 + 1, y0)
-            + (1 - fx) * fy * at(x0, y0 + 1) + fx * fy * at(x0 + 1, y0 + 1))
-
-
-def test_a_lightmapped_cube_shows_no_dark_seams(fresh_blend):
-    """A cube in a lit room, bilinear-filtered as Blender shows it: at every point of every
-    edge, the value right on the seam is not darker than the face's own texels just inside it
-    predict (by more than 2 %) — the padding was dilated, so no black background bleeds in."""
+def _lit_cube():
+    """A welded cube (outward normals, 0.8 m, centred at (1.5, 1.2, 1.0)) in a closed room under
+    an area light; returns the cube object."""
     from scenes import room
     room(size=(3.0, 3.0, 2.5), resolution=1)
-    specs = ds.closed_box(size=(0.8, 0.8, 0.8), resolution=1)
+    specs = ds.closed_box(size=(0.8, 0.8, 0.8), resolution=1)      # inward: flip the winding
     verts = np.concatenate([s.vertices for s in specs])
     faces, off = [], 0
     for s in specs:
-        faces.append(s.faces + off)
+        faces.append(s.faces[:, ::-1] + off)
         off += len(s.vertices)
-    # A single mesh with welded corners, like a modelled cube; moved into the room.
     key = np.round(verts * 1e6).astype(np.int64)
     _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    cube = demo.mesh_object("Cube", verts[first] + [1.5, 1.2, 1.0], inverse.ravel()[np.concatenate(faces)],
+    cube = demo.mesh_object("Cube", verts[first] + [1.5, 1.2, 1.0],
+                            inverse.ravel()[np.concatenate(faces)],
                             demo.new_material("CubeMat", (0.7, 0.7, 0.7)))
     add_light("AREA", (1.3, 1.6, 2.4), size=0.5, energy=200.0)
-    density = 32.0
-    report = radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_density=density)
-    image = lightmap_oracle.read_image(f"RB Lightmap {cube.name}")
-    mesh = cube.data
-    uv = np.zeros(len(mesh.loops) * 2, np.float32)
-    mesh.uv_layers[UV].data.foreach_get("uv", uv)
-    uv = uv.reshape(-1, 2).astype(np.float64)
-    co = np.array([v.co[:] for v in mesh.vertices])
-    checked = 0
-    texel = 1.0 / density
-    for poly in mesh.polygons:
-        loops = list(poly.loop_indices)
-        vs = [mesh.loops[li].vertex_index for li in loops]
-        P = co[vs]
-        U = uv[loops]
-        centre = P.mean(axis=0)
-        for k in range(len(vs)):
-            a, b = k, (k + 1) % len(vs)
-            t = np.linspace(0.1, 0.9, 9)[:, None]
-            edge_p = P[a] + t * (P[b] - P[a])
-            inward = centre - 0.5 * (P[a] + P[b])
-            inward /= np.linalg.norm(inward)
-            # The face's affine map world → UV from three of its corners.
-            A = np.stack([P[1] - P[0], P[2] - P[0]], axis=1)
-            Buv = np.stack([U[1] - U[0], U[2] - U[0]], axis=1)
-
-            def to_uv(p):
-                coef = np.linalg.lstsq(A, (p - P[0]).T, rcond=None)[0]
-                return (U[0][:, None] + Buv @ coef).T
-
-            on = luminance(_bilinear(image, to_uv(edge_p)))
-            in1 = luminance(_bilinear(image, to_uv(edge_p + inward * 1.5 * texel)))
-            in2 = luminance(_bilinear(image, to_uv(edge_p + inward * 3.0 * texel)))
-            predicted = in1 + (in1 - in2)
-            assert (on >= 0.98 * predicted).all(), \
-                f"face {poly.index} edge {k}: seam {on.min():.4f} vs inside {predicted.min():.4f}"
-            checked += len(t)
-    assert checked == 6 * 4 * 9
-    assert report.lightmap_texels > 0
+    return cube
 
 
 def _user_scene():
@@ -399,3 +345,66 @@ def test_half_float_exr_lightmaps_leave_the_scenes_output_settings_alone(fresh_b
     image = bpy.data.images["RB Lightmap"]
     assert image.packed_file is not None
     assert np.array_equal(lightmap_oracle.read_image(image.name), full)
+
+
+def test_a_rendered_lightmapped_cube_shows_no_dark_seams(fresh_blend):
+    """A lightmapped cube (every face its own chart) rendered by Cycles through the display
+    material (Image Texture, Linear = bilinear): across each of the three edges facing the
+    camera, the pixels on the edge are not darker than the darker of the two faces beside it by
+    more than 2 %. (Without dilation this fails: the top face's edge shows a dark line at 36 %
+    of the faces beside it.)"""
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+    _lit_cube()
+    radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_density=32.0,
+                         material_hookup=True)
+    scene = bpy.context.scene
+    centre = np.array([1.5, 1.2, 1.0])
+    view = np.array([1.0, -1.0, 1.0]) / np.sqrt(3.0)
+    cam_data = bpy.data.cameras.new("Cam")
+    cam_data.type = "ORTHO"
+    cam_data.ortho_scale = 1.8
+    cam = bpy.data.objects.new("Cam", cam_data)
+    cam.location = tuple(centre + 1.1 * view)
+    cam.rotation_euler = Vector(tuple(-view)).to_track_quat("-Z", "Y").to_euler()
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    size = 240
+    scene.render.resolution_x = scene.render.resolution_y = size
+    scene.render.resolution_percentage = 100
+    scene.cycles.samples = 16
+    scene.cycles.max_bounces = 0
+    scene.cycles.use_denoising = False
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.exposure = -1.0
+    scene.render.filepath = "//"
+    bpy.ops.render.render(write_still=False)
+    result = bpy.data.images["Render Result"]
+    path = bpy.app.tempdir + "cube_seams.exr"
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    result.save_render(path, scene=scene)
+    img = bpy.data.images.load(path)
+    px = np.zeros(size * size * 4, np.float32)
+    img.pixels.foreach_get(px)
+    lum = luminance(px.reshape(size, size, 4)[..., :3])
+    corner = centre + 0.4 * np.array([1.0, -1.0, 1.0])         # the vertex facing the camera
+    checked = 0
+    for axis in range(3):
+        far = corner.copy()
+        far[axis] -= 0.8 * np.sign(corner[axis] - centre[axis])
+        a = np.array(world_to_camera_view(scene, cam, Vector(corner)))[:2]
+        b = np.array(world_to_camera_view(scene, cam, Vector(far)))[:2]
+        d = (b - a) / np.linalg.norm(b - a)
+        perp = np.array([-d[1], d[0]])
+        for t in np.linspace(0.2, 0.8, 13):
+            p = (a + t * (b - a)) * size
+
+            def at(q):
+                x, y = int(np.floor(q[0])), int(np.floor(q[1]))
+                return lum[y, x]
+
+            on = min(at(p + k * perp * 0.5) for k in (-1, 0, 1))
+            side = min(at(p + 4 * perp), at(p - 4 * perp))
+            assert on >= 0.98 * side, f"edge {axis} at {t:.2f}: {on:.4f} vs {side:.4f}"
+            checked += 1
+    assert checked == 39
