@@ -5,7 +5,7 @@ import sys
 
 def test_importing_core_leaves_bpy_out():
     code = ("import sys, radiosity_baker.core, radiosity_baker.core.solver, "
-            "radiosity_baker.core.pipeline; print('bpy' in sys.modules)")
+            "radiosity_baker.core.pipeline, radiosity_baker.core.lightmap; print('bpy' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
