@@ -801,6 +801,10 @@ def plan_lightmaps(export, settings, uv_name, shared):
         parts = [(f"RB Lightmap {obj.name}", [(k, obj)]) for k, obj in export.targets]
     groups = []
     for image_name, members in parts:
+        image = bpy.data.images.get(image_name)
+        if image is not None and image.get(TAG) is None:
+            raise RadiosityError(f"An image named '{image_name}' exists that Radiosity Baker did "
+                                 "not create; rename it. Nothing was baked")
         key = _group_key(export.scene, members, settings)
         sources = set()
         width = height = 0
@@ -937,11 +941,8 @@ def write_lightmaps(export, result, groups, targets, lightmaps, uv_name, save, s
                                  "chart seam inside one face (a warped quad or n-gon): part of "
                                  "that face shows another place's light; triangulate the object "
                                  "for an exact lightmap")
-        image = bpy.data.images.get(g.image_name)
-        if image is not None and (image.get(TAG) is None or tuple(image.size) != (g.width, g.height)):
-            if image.get(TAG) is None:
-                raise RadiosityError(f"An image named '{g.image_name}' exists that Radiosity "
-                                     "Baker did not create; rename it. Nothing was written")
+        image = bpy.data.images.get(g.image_name)     # ours: plan_lightmaps refused others
+        if image is not None and tuple(image.size) != (g.width, g.height):
             bpy.data.images.remove(image)
             image = None
         if image is None:
@@ -958,20 +959,32 @@ def write_lightmaps(export, result, groups, targets, lightmaps, uv_name, save, s
         rgba = np.ones((g.height, g.width, 4), np.float32)
         rgba[..., :3] = lm.image
         image.pixels.foreach_set(rgba.ravel())
+        saved = False
         if save in ("EXR", "EXR_HALF"):
             folder = bpy.path.abspath("//" + LIGHTMAP_FOLDER)
-            os.makedirs(folder, exist_ok=True)
             path = os.path.join(folder, _safe_filename(g.image_name) + ".exr")
-            if image.packed_file is not None:
-                image.unpack(method="REMOVE")
-            if save == "EXR":
-                image.filepath_raw = path
-                image.file_format = "OPEN_EXR"
-                image.save()
-            else:
-                _save_half_exr(image, path, scene)
-            image.filepath = bpy.path.relpath(path)
-        else:
+            try:
+                os.makedirs(folder, exist_ok=True)
+                if image.packed_file is not None:
+                    image.unpack(method="REMOVE")
+                if save == "EXR":
+                    image.filepath_raw = path
+                    image.file_format = "OPEN_EXR"
+                    image.save()
+                else:
+                    _save_half_exr(image, path, scene)
+                image.filepath = bpy.path.relpath(path)
+                saved = True
+            except (OSError, RuntimeError) as exc:
+                # The bake is done and the other results written: keep this one in the file.
+                notes.append(f"Lightmap '{g.image_name}' could not be saved to {path} ({exc}); "
+                             "it was packed into the .blend instead")
+                image.source = "GENERATED"
+                image.generated_width, image.generated_height = g.width, g.height
+                image.use_generated_float = True
+                image.colorspace_settings.name = "Non-Color"
+                image.pixels.foreach_set(rgba.ravel())
+        if not saved:
             image.file_format = "OPEN_EXR"
             image.pack()
         image.update()

@@ -202,6 +202,16 @@ def test_objects_sharing_a_mesh_are_refused_and_nothing_is_written(fresh_blend):
     assert not [i for i in bpy.data.images if i.get(adapter.TAG)]
 
 
+def test_an_image_of_the_lightmaps_name_is_refused_and_nothing_is_written(fresh_blend):
+    demo.lightmap_room_scene()
+    bpy.data.images.new("RB Lightmap Floor", 4, 4).use_fake_user = True
+    before = blend_hash()
+    with pytest.raises(RadiosityError, match="rename it"):
+        radiosity_baker.bake(bpy.context.scene, output="BOTH", lightmap_density=8.0)
+    assert blend_hash() == before           # not even the attributes of BOTH
+    assert tuple(bpy.data.images["RB Lightmap Floor"].size) == (4, 4)
+
+
 def test_too_big_a_lightmap_is_refused_before_baking(fresh_blend):
     demo.lightmap_room_scene()
     before = blend_hash()
@@ -408,3 +418,15 @@ def test_a_rendered_lightmapped_cube_shows_no_dark_seams(fresh_blend):
             assert on >= 0.98 * side, f"edge {axis} at {t:.2f}: {on:.4f} vs {side:.4f}"
             checked += 1
     assert checked == 39
+
+
+def test_an_unwritable_lightmap_folder_packs_the_lightmap_instead(fresh_blend, tmp_path):
+    demo.lightmap_room_scene()
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "room.blend"))
+    (tmp_path / "lightmaps").write_text("a file where the folder would go")
+    report = radiosity_baker.bake(bpy.context.scene, output="LIGHTMAP", lightmap_shared=True,
+                                  lightmap_density=8.0, lightmap_save="EXR")
+    image = bpy.data.images[report.lightmaps[0]]
+    assert image.packed_file is not None
+    assert any("could not be saved" in w for w in report.warnings)
+    assert luminance(lightmap_oracle.read_image(image.name)).max() > 0
