@@ -33,15 +33,10 @@ def _draw(layout, context):
         out.prop(props, "attribute_name")
     if props.output in ("LIGHTMAP", "BOTH"):
         lm = layout.column(heading="Lightmap")
-        lm.prop(props, "lightmap_density")
-        lm.prop(props, "lightmap_content")
-        lm.prop(props, "lightmap_uv")
-        lm.prop(props, "lightmap_shared")
-        lm.prop(props, "lightmap_save")
-        lm.prop(props, "lightmap_supersampling")
-        lm.prop(props, "lightmap_samples")
-        lm.prop(props, "lightmap_padding")
-        lm.prop(props, "lightmap_max_size")
+        for name in ("lightmap_density", "lightmap_content", "lightmap_uv", "lightmap_shared",
+                     "lightmap_save", "lightmap_supersampling", "lightmap_samples",
+                     "lightmap_padding", "lightmap_max_size"):
+            lm.prop(props, name)
     out.prop(props, "side_output")
     out.prop(props, "material_hookup")
     out.prop(props, "selected_only")

@@ -91,6 +91,17 @@ def polygon_normals(polygons):
     return nv / np.maximum(area, 1e-300)[:, None], area
 
 
+def move_toward(points, targets, distance):
+    """``points`` (…, 3) moved ``distance`` towards ``targets`` (broadcastable), at most halfway.
+
+    Shadow-ray ends are pulled back along the segment towards the ray's origin this way (not
+    along the shooter's normal: that would push a point on a shared edge through the
+    neighbouring face), and lightmap samples are moved off their face's border."""
+    d = targets - points
+    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    return points + d * np.minimum(distance / np.maximum(n, 1e-300), 0.5)
+
+
 def stratified_unit_square(count, rng):
     """(count, 2) jittered stratified points in [0, 1)² (an s×t grid with s·t = count)."""
     s = int(np.floor(np.sqrt(count)))

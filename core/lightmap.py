@@ -23,7 +23,8 @@ from typing import Callable, List, Optional, Sequence
 import numpy as np
 
 from .errors import BakeCancelled, InvalidSettingsError
-from .formfactor import point_polygon_form_factor, sample_polygons, stratified_unit_square
+from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons,
+                         stratified_unit_square)
 from .lights import direct_irradiance
 from .raycast import RayCaster
 from .solver import gather
@@ -357,16 +358,13 @@ def _emitter_irradiance(h, points, normals, caster, offset, samples, rng):
         tgt = sample_polygons(np.broadcast_to(poly, (len(idx),) + poly.shape),
                               np.full(len(idx), bool(h.patch_is_quad[p])), uv)      # (k, s, 3)
         org = np.repeat(origin[idx], samples, axis=0)
-        tgt = tgt.reshape(-1, 3)
-        d = org - tgt
-        dist = np.linalg.norm(d, axis=1, keepdims=True)
-        tgt = tgt + d * np.minimum(offset / np.maximum(dist, 1e-300), 0.5)
+        tgt = move_toward(tgt.reshape(-1, 3), org, offset)
         vis = caster.visible(org, tgt).reshape(len(idx), samples).mean(axis=1)
         E[idx] += (np.pi * F * vis)[:, None] * h.patch_emission[p][None, :]
     return E
 
 
-def _point_irradiance(result, points, normals, caster, settings, offset, samples, rng, rotation):
+def _point_irradiance(result, points, normals, caster, offset, samples, rng, rotation):
     """(n, 3) direct irradiance at oriented points: Blender lights and emitting surfaces."""
     scene, h = result.scene, result.hierarchy
     E = _emitter_irradiance(h, points, normals, caster, offset, samples, rng)
@@ -410,9 +408,8 @@ def _barycentric(pixels, points):
 
 def _into_triangle(bary):
     """Barycentrics outside the triangle mirrored back in (as Cycles' bake does with jitter
-    that leaves the triangle), then clamped."""
-    b = np.where(bary < 0, -bary, bary)
-    b = np.clip(b, 0.0, None)
+    that leaves the triangle)."""
+    b = np.abs(bary)
     return b / np.maximum(b.sum(axis=1, keepdims=True), 1e-300)
 
 
@@ -443,13 +440,6 @@ def _indirect_at(result, face, points, normals, values, lit, caster, offset):
     w = np.where(sv > 0, wv / np.where(sv > 0, sv, 1.0), fallback)
     out = np.einsum("kc,kcj->kj", w, values[corner])
     return np.where((elem >= 0)[:, None], out, 0.0)
-
-
-def _inset(points, centre, distance):
-    """``points`` (n, k, 3) moved ``distance`` towards ``centre`` (n, 1, 3) (at most halfway)."""
-    d = centre - points
-    n = np.linalg.norm(d, axis=-1, keepdims=True)
-    return points + d * np.minimum(distance / np.maximum(n, 1e-300), 0.5)
 
 
 def _move_out(caster, tri_normal, points, normals, tangent_u, reach, offset):
@@ -567,22 +557,21 @@ def stitch_seams(image, mask, uv_a, uv_b):
     original = flat.copy()
     hold = np.where(mask.ravel(), _STITCH_HOLD, 0.0)[:, None]
     idx = np.concatenate([ia.ravel(), ib.ravel()])
+    w_all = np.concatenate([wa.ravel(), wb.ravel()])
+    na = np.maximum((wa ** 2).sum(axis=1, keepdims=True), 1e-12)
+    nb = np.maximum((wb ** 2).sum(axis=1, keepdims=True), 1e-12)
+    wsum = np.bincount(idx, w_all, minlength=len(flat))
+    touched = wsum > 0
     for _ in range(_STITCH_SWEEPS):
         va = np.einsum("nk,nkc->nc", wa, flat[ia])
         vb = np.einsum("nk,nkc->nc", wb, flat[ib])
         mid = 0.5 * (va + vb)
         # Each lookup asks its texels to move by (target − value), weighted by their share.
-        na = (wa ** 2).sum(axis=1, keepdims=True)
-        nb = (wb ** 2).sum(axis=1, keepdims=True)
-        da = wa[..., None] * ((mid - va) / np.maximum(na, 1e-12))[:, None, :]
-        db = wb[..., None] * ((mid - vb) / np.maximum(nb, 1e-12))[:, None, :]
-        w_all = np.concatenate([wa.ravel(), wb.ravel()])
+        da = wa[..., None] * ((mid - va) / na)[:, None, :]
+        db = wb[..., None] * ((mid - vb) / nb)[:, None, :]
         d_all = np.concatenate([da.reshape(-1, flat.shape[1]), db.reshape(-1, flat.shape[1])])
         acc = np.zeros_like(flat)
-        wsum = np.zeros(len(flat))
         np.add.at(acc, idx, d_all * w_all[:, None])
-        np.add.at(wsum, idx, w_all)
-        touched = wsum > 0
         step = np.where(touched[:, None], acc / np.maximum(wsum, 1e-12)[:, None], 0.0)
         flat = flat + 0.5 * step
         flat = flat - hold * (flat - original) * touched[:, None]
@@ -671,8 +660,8 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
                 pts = np.einsum("nk,nkj->nj", bary, world[tri_k]).reshape(b - a, k, 3)
                 # Off the face's border by a few ray offsets: a point on a room's edge would
                 # probe and shadow-test from inside the neighbouring wall.
-                pts = _inset(pts, face_centre[face][:, None, :], 4 * offset)
-                centre = _inset(centre[:, None, :], face_centre[face][:, None, :], 4 * offset)[:, 0]
+                pts = move_toward(pts, face_centre[face][:, None, :], 4 * offset)
+                centre = move_toward(centre, face_centre[face], 4 * offset)
                 # Samples behind a wall / inside an object: move the texel's points out together.
                 tangent = e1[tri] / np.maximum(np.linalg.norm(e1[tri], axis=1, keepdims=True), 1e-300)
                 moved_c, moved = _move_out(caster, tri_n, centre, nrm, tangent,
@@ -683,7 +672,7 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
                 P = pts.reshape(-1, 3)
                 N = np.repeat(nrm, k, axis=0)
                 rot = rng.random((len(P), 2))
-                E = _point_irradiance(result, P, N, caster, settings, offset, per_sample, rng,
+                E = _point_irradiance(result, P, N, caster, offset, per_sample, rng,
                                       rot).reshape(b - a, k, 3).mean(axis=1)
                 ind = _indirect_at(result, face, centre, nrm, L_ind, E.max(axis=1) > 0, caster,
                                    offset)
@@ -699,8 +688,8 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
                     if len(trans):   # translucent faces pass on the other side's direct light
                         Pt = pts[trans].reshape(-1, 3)
                         Nt = -np.repeat(nrm[trans], k, axis=0)
-                        Et = _point_irradiance(result, Pt, Nt, caster, settings, offset,
-                                               per_sample, rng, rng.random((len(Pt), 2)))
+                        Et = _point_irradiance(result, Pt, Nt, caster, offset, per_sample, rng,
+                                               rng.random((len(Pt), 2)))
                         L[trans] += (tau[face[trans]] * Et.reshape(len(trans), k, 3).mean(axis=1)
                                      / np.pi)
                     radiance[a:b] = L

@@ -34,8 +34,8 @@ import numpy as np
 
 from .errors import BakeCancelled
 from .hemicube import hemicube_cells, local_frames
-from .formfactor import (point_polygon_form_factor, sample_polygons, stratified_unit_square,
-                         sub_templates)
+from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons,
+                         stratified_unit_square, sub_templates)
 from .tolerances import TOLERANCES
 
 #: Rec. 709 luminance weights: how unshot RGB power is ranked and measured.
@@ -307,12 +307,8 @@ class _Rows:
 
     def _pull_back(self, origins, points):
         """Shadow-ray targets: ``points`` on a shooter moved back towards the ray's origin by the
-        ray offset. Moving along the segment (not the shooter's normal) keeps the end in front of
-        the shooter at any angle and never pushes it through a neighbouring face — a point on a
-        shared edge pushed along its normal would leave a sharp wedge through the other face."""
-        d = origins - points
-        n = np.linalg.norm(d, axis=-1, keepdims=True)
-        return points + d * np.minimum(self.offset / np.maximum(n, 1e-300), 0.5)
+        ray offset (see :func:`move_toward`)."""
+        return move_toward(points, origins, self.offset)
 
     def _visible(self, origins, targets, clear):
         """Segment visibility, casting rays only where the pair is not known to be clear."""

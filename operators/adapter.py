@@ -738,6 +738,7 @@ def _group_key(scene, members, settings):
     import hashlib
 
     geo = scene.geometry
+    corners = geo.corners()
     digest = hashlib.sha1()
     digest.update(repr((settings.lightmap_padding, settings.lightmap_max_size)).encode())
     for k, obj in members:
@@ -746,7 +747,7 @@ def _group_key(scene, members, settings):
         digest.update(repr(_object_density(obj, settings)).encode())
         digest.update(np.ascontiguousarray(geo.faces[faces] - geo.faces[faces].min(initial=0)).tobytes())
         digest.update(np.ascontiguousarray(geo.face_loops[faces]).tobytes())
-        digest.update(np.ascontiguousarray(geo.corners()[faces], np.float32).tobytes())
+        digest.update(np.ascontiguousarray(corners[faces], np.float32).tobytes())
     return digest.hexdigest()
 
 
@@ -843,6 +844,7 @@ def lightmap_targets(export, result, groups, settings, uv_name):
     from ..core.lightmap import LightmapTarget, face_triangles, unwrap_objects
 
     geo = result.scene.geometry
+    corners = geo.corners()
     targets, notes = [], []
     for g in groups:
         ks = [k for k, _ in g.objects]
@@ -860,7 +862,7 @@ def lightmap_targets(export, result, groups, settings, uv_name):
             faces_l.append(face)
             corner_l.append(corner)
             uv_l.append(uv)
-            w = geo.corners()[face[:, None], corner]
+            w = corners[face[:, None], corner]
             area_w += 0.5 * np.linalg.norm(np.cross(w[:, 1] - w[:, 0], w[:, 2] - w[:, 0]), axis=1).sum() \
                 * (_object_density(obj, settings) / settings.lightmap_density) ** 2
             e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
