@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import json
 import sys
+import time
 
 from .core.settings import BakeSettings
 
@@ -39,6 +40,8 @@ def _parser():
                    help="pack the lightmaps into the .blend or save them as OpenEXR (32-bit or "
                    "half float) beside it")
     p.add_argument("--attribute-name", default="Radiosity")
+    p.add_argument("--preset", choices=["preview", "medium", "high", "production"],
+                   help="quality preset; the settings below override it")
     p.add_argument("--report", metavar="JSON", help="write the bake report as JSON")
     for f in dataclasses.fields(BakeSettings):
         flag = "--" + f.name.replace("_", "-")
@@ -90,8 +93,14 @@ def main(argv=None):
             # OpenEXR lightmaps go to 'lightmaps/' beside the .blend written.
             bpy.ops.wm.save_as_mainfile(filepath=str(args.output))
 
+        shown = [-1.0, 0.0]
+
         def progress(fraction, message):
-            print(f"radiosity: {fraction:6.1%} {message}", flush=True)
+            # A line per 5 % or per 5 seconds, whichever comes first.
+            now = time.perf_counter()
+            if fraction - shown[0] >= 0.05 or now - shown[1] >= 5.0 or fraction >= 1.0:
+                print(f"radiosity: {fraction:6.1%} {message}", flush=True)
+                shown[:] = [fraction, now]
 
         report = radiosity_baker.bake(
             bpy.context.scene, progress=progress, selected_only=args.selected_only,
@@ -99,7 +108,8 @@ def main(argv=None):
                     else (args.target or "attribute").upper().replace("-", "_")),
             attribute_name=args.attribute_name, lightmap_uv=args.lightmap_uv,
             lightmap_shared=args.lightmap_shared, lightmap_save=args.lightmap_save.upper().replace("-", "_"),
-            material_hookup=args.material_hookup or bool(args.render), **settings)
+            material_hookup=args.material_hookup or bool(args.render),
+            **(dict(preset=args.preset.upper()) if args.preset else {}), **settings)
     except RadiosityError as exc:
         print(f"radiosity-bake: error: {exc}", file=sys.stderr)
         return 1

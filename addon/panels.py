@@ -1,103 +1,138 @@
-"""The Radiosity panel in Properties › Render and the 3D View sidebar."""
+"""The Radiosity panel in Properties › Render and the 3D View sidebar (tab 'Radiosity'): bake and
+clear, quality presets, the settings that matter, the last bake's report; the rest in collapsed
+sub-panels."""
 import json
 
 import bpy
 
+from ..core.settings import PRESETS
 
-def _draw(layout, context):
+
+def _draw_main(layout, context):
     props = context.scene.radiosity
     col = layout.column(align=True)
     row = col.row(align=True)
     row.scale_y = 1.4
     row.operator("radiosity.bake", icon="LIGHT_SUN")
     row.operator("radiosity.clear", icon="X", text="")
+    row = layout.row(align=True)
+    for key, (label, _, _) in PRESETS.items():
+        row.operator("radiosity.preset", text=label).preset = key
     layout.use_property_split = True
     layout.use_property_decorate = False
-    box = layout.column(heading="Quality")
-    box.prop(props, "element_size")
-    box.prop(props, "patch_size")
-    box.prop(props, "unshot_threshold")
-    box.prop(props, "visibility_samples")
-    box.prop(props, "light_samples")
-    box.prop(props, "form_factor_method")
-    if props.form_factor_method == "HEMICUBE":
-        box.prop(props, "hemicube_resolution")
-    sub = layout.column(heading="Subdivision")
-    sub.prop(props, "max_depth")
-    sub.prop(props, "subdivision_threshold")
-    sub.prop(props, "subdivision_floor")
-    sub.prop(props, "element_budget")
-    out = layout.column(heading="Output")
-    out.prop(props, "output")
+    col = layout.column()
+    col.prop(props, "element_size")
+    col.prop(props, "unshot_threshold")
+    col.prop(props, "output")
     if props.output != "LIGHTMAP":
-        out.prop(props, "attribute_name")
+        col.prop(props, "attribute_name")
     if props.output in ("LIGHTMAP", "BOTH"):
-        lm = layout.column(heading="Lightmap")
-        for name in ("lightmap_density", "lightmap_content", "lightmap_uv", "lightmap_shared",
-                     "lightmap_save", "lightmap_supersampling", "lightmap_samples",
-                     "lightmap_padding", "lightmap_max_size"):
-            lm.prop(props, name)
-    out.prop(props, "side_output")
-    out.prop(props, "material_hookup")
-    out.prop(props, "selected_only")
-    out.prop(props, "skip_degenerate")
-    sol = layout.column(heading="Solver")
-    sol.prop(props, "solver")
-    sol.prop(props, "overshoot")
-    if props.solver in ("AUTO", "GAUSS_SEIDEL", "JACOBI"):
-        sol.prop(props, "matrix_budget_mb")
-    lim = layout.column(heading="Limits")
-    lim.prop(props, "max_shots")
-    lim.prop(props, "max_seconds")
-    if props.last_report:
-        try:
-            rep = json.loads(props.last_report)
-        except ValueError:
-            return
-        box = layout.box()
-        box.label(text=f"Last bake: {rep['total_seconds']:.2f} s, {rep['elements'] // 2} elements",
-                  icon="INFO")
+        col.prop(props, "lightmap_density")
+    col.prop(props, "material_hookup")
+    col.prop(props, "selected_only")
+    col = layout.column(heading="While Baking")
+    col.prop(props, "live_preview")
+    col.prop(props, "keep_partial")
+    _draw_report(layout, props)
+
+
+def _draw_report(layout, props):
+    if not props.last_report:
+        return
+    try:
+        rep = json.loads(props.last_report)
+    except ValueError:
+        return
+    box = layout.box()
+    col = box.column(align=True)
+    if rep.get("elements"):
+        col.label(text=f"Last bake: {rep['total_seconds']:.2f} s, {rep['elements'] // 2} "
+                       "elements", icon="INFO")
         solver = rep.get("solver", "PROGRESSIVE")
         steps = (f"{rep['shots']} shots" if solver == "PROGRESSIVE"
                  else f"{rep.get('iterations', 0)} {solver.replace('_', '-').title()} sweeps")
-        box.label(text=f"{steps}, {rep['rays'] / 1e6:.1f} M rays, "
+        col.label(text=f"{steps}, {rep['rays'] / 1e6:.1f} M rays, "
                        f"unshot {rep['unshot_fraction']:.2%}")
-        energy = rep.get("energy") or {}
-        box.label(text=f"Error estimate ≤ {rep.get('error_estimate', 0.0):.2%}, escaped "
-                       f"{rep['escaped_fraction']:.1%}, energy balance "
-                       f"{energy.get('balance_error', 0.0):.0e}")
-        if rep.get("lightmaps"):
-            box.label(text=f"{len(rep['lightmaps'])} lightmap(s), {rep.get('lightmap_texels', 0)} "
-                           f"texels, {rep['seconds'].get('lightmap', 0.0):.2f} s", icon="IMAGE_DATA")
-        for w in rep.get("warnings", [])[:6]:
-            box.label(text=w, icon="ERROR")
+        col.label(text=f"Error estimate ≤ {rep.get('error_estimate', 0.0):.2%}")
+    else:
+        col.label(text=f"Last bake: partial, unshot {rep['unshot_fraction']:.1%}", icon="INFO")
+    if rep.get("lightmaps"):
+        col.label(text=f"{len(rep['lightmaps'])} lightmap(s), {rep.get('lightmap_texels', 0)} "
+                       f"texels, {rep['seconds'].get('lightmap', 0.0):.2f} s", icon="IMAGE_DATA")
+    warnings = rep.get("warnings", [])
+    for w in warnings[:4]:
+        col.label(text=w, icon="ERROR")
+    if len(warnings) > 4:
+        col.label(text=f"… {len(warnings) - 4} more warning(s) in the Info editor")
 
 
-class RADIOSITY_PT_render(bpy.types.Panel):
-    """Bake diffuse global illumination with the radiosity method."""
-
-    bl_label = "Radiosity Baker"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
-    bl_context = "render"
-
-    def draw(self, context):
-        _draw(self.layout, context)
-
-
-class RADIOSITY_PT_sidebar(bpy.types.Panel):
-    """Bake diffuse global illumination with the radiosity method."""
-
-    bl_label = "Radiosity Baker"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Radiosity"
-
-    def draw(self, context):
-        _draw(self.layout, context)
+def _draw_quality(layout, context):
+    props = context.scene.radiosity
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    col = layout.column()
+    for name in ("patch_size", "visibility_samples", "light_samples", "form_factor_method"):
+        col.prop(props, name)
+    if props.form_factor_method == "HEMICUBE":
+        col.prop(props, "hemicube_resolution")
+    col = layout.column(heading="Subdivision")
+    for name in ("max_depth", "subdivision_threshold", "subdivision_floor", "element_budget"):
+        col.prop(props, name)
 
 
-classes = (RADIOSITY_PT_render, RADIOSITY_PT_sidebar)
+def _draw_lightmap(layout, context):
+    props = context.scene.radiosity
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    layout.active = props.output in ("LIGHTMAP", "BOTH")
+    col = layout.column()
+    for name in ("lightmap_density", "lightmap_content", "lightmap_uv", "lightmap_shared",
+                 "lightmap_save", "lightmap_supersampling", "lightmap_samples",
+                 "lightmap_padding", "lightmap_max_size"):
+        col.prop(props, name)
+
+
+def _draw_solver(layout, context):
+    props = context.scene.radiosity
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    col = layout.column()
+    col.prop(props, "solver")
+    col.prop(props, "overshoot")
+    if props.solver in ("AUTO", "GAUSS_SEIDEL", "JACOBI"):
+        col.prop(props, "matrix_budget_mb")
+    col.prop(props, "side_output")
+    col.prop(props, "skip_degenerate")
+    col = layout.column(heading="Limits")
+    col.prop(props, "max_shots")
+    col.prop(props, "max_seconds")
+
+
+#: (id suffix, label, draw function, parent's id suffix or None)
+_PANELS = (("", "Radiosity Baker", _draw_main, None),
+           ("_quality", "Quality", _draw_quality, ""),
+           ("_lightmap", "Lightmap", _draw_lightmap, ""),
+           ("_solver", "Solver", _draw_solver, ""))
+
+#: Where the panels show: (id prefix, space, region, extra class attributes)
+_PLACES = (("RADIOSITY_PT_render", "PROPERTIES", "WINDOW", {"bl_context": "render"}),
+           ("RADIOSITY_PT_sidebar", "VIEW_3D", "UI", {"bl_category": "Radiosity"}))
+
+
+def _panel_class(prefix, space, region, extra, suffix, label, draw, parent):
+    def draw_panel(self, context):
+        draw(self.layout, context)
+
+    attrs = dict(extra, bl_idname=prefix + suffix, bl_label=label, bl_space_type=space,
+                 bl_region_type=region, __doc__="Bake diffuse global illumination with the "
+                 "radiosity method", draw=draw_panel)
+    if parent is not None:
+        attrs.update(bl_parent_id=prefix + parent, bl_options={"DEFAULT_CLOSED"})
+    return type(prefix + suffix, (bpy.types.Panel,), attrs)
+
+
+classes = tuple(_panel_class(prefix, space, region, extra, *panel)
+                for prefix, space, region, extra in _PLACES for panel in _PANELS)
 
 
 def register():

@@ -2,7 +2,7 @@
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from ..core.settings import BakeSettings
+from ..core.settings import PRESETS, BakeSettings
 
 _DEFAULT = BakeSettings()
 
@@ -173,11 +173,31 @@ def core_settings(values):
     )
 
 
+#: Settings given in percent in the UI and as fractions in BakeSettings.
+_PERCENT = ("unshot_threshold", "subdivision_threshold", "subdivision_floor")
+
+
+def apply_preset(props, name):
+    """Set the scene settings ``props`` to preset ``name`` of :data:`PRESETS` (UI units)."""
+    for key, value in PRESETS[name][2].items():
+        setattr(props, key, value * 100.0 if key in _PERCENT else value)
+
+
 class RADIOSITY_PG_settings(bpy.types.PropertyGroup):
     """Radiosity Baker settings of a scene."""
 
-    __annotations__ = dict(setting_props(), last_report=StringProperty(
-        name="Last Report", description="The last bake's report (JSON)", default=""))
+    __annotations__ = dict(
+        setting_props(),
+        last_report=StringProperty(name="Last Report", description="The last bake's report "
+                                   "(JSON)", default=""),
+        live_preview=BoolProperty(
+            name="Live Preview", description="Show the light converging in the viewport while "
+            "the bake runs (Solid shading with Attribute colours); the preview is replaced by "
+            "the result, or removed when the bake is cancelled", default=True),
+        keep_partial=BoolProperty(
+            name="Keep Partial on Cancel", description="When the bake is cancelled with Esc, "
+            "keep the partial result as the color attribute (one undo step) instead of "
+            "leaving the scene as it was", default=False))
 
 
 classes = (RADIOSITY_PG_settings,)

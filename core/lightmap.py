@@ -22,12 +22,13 @@ from typing import Callable, List, Optional, Sequence
 
 import numpy as np
 
-from .errors import BakeCancelled, InvalidSettingsError
+from .errors import InvalidSettingsError
 from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons,
                          stratified_unit_square)
 from .lights import direct_irradiance
 from .raycast import RayCaster
-from .solver import gather
+from .solver import gather_steps
+from .steps import Step, drive, scaled
 from .tolerances import TOLERANCES
 
 #: Charts are cut when their boundary is longer than this many texels. Why: xatlas' chart growth
@@ -380,12 +381,17 @@ def indirect_radiance(result, caster, settings, should_cancel=None, tol=TOLERANC
     own: the solution minus the receiver's emission and its first bounce — the Blender lights'
     irradiance exactly as the solve used it, and the emitting patches' light gathered with the
     solve's own form-factor rows (only emitters' rows: cheap)."""
+    return drive(indirect_radiance_steps(result, caster, settings, tol), should_cancel=should_cancel)
+
+
+def indirect_radiance_steps(result, caster, settings, tol=TOLERANCES):
+    """:func:`indirect_radiance` in steps (one batch of emitting patches each)."""
     h = result.hierarchy
     E = result.direct_irradiance
     if E is None:
         E = np.zeros((h.n_receivers, 3))
-    first = gather(h, h.receiver_emission, np.arange(h.n_receivers), E, caster, settings,
-                   reached=result.solution.gathered, should_cancel=should_cancel, tol=tol)
+    first = yield from gather_steps(h, h.receiver_emission, np.arange(h.n_receivers), E, caster,
+                                    settings, reached=result.solution.gathered, tol=tol)
     return np.maximum(result.solution.receiver_radiance - first, 0.0)
 
 
@@ -582,6 +588,12 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
                    progress: Optional[Callable[[float, str], None]] = None,
                    should_cancel: Optional[Callable[[], bool]] = None,
                    tol=TOLERANCES) -> List[Lightmap]:
+    """Light every texel of ``targets`` from a finished bake ``result`` (see
+    :func:`bake_lightmaps_steps`). Raises BakeCancelled when ``should_cancel`` says so."""
+    return drive(bake_lightmaps_steps(result, targets, settings, tol), progress, should_cancel)
+
+
+def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, tol=TOLERANCES):
     """Light every texel of ``targets`` from a finished bake ``result``.
 
     A texel's exitant radiance is the emission of its face, plus the reflection (and, on
@@ -591,7 +603,8 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
     final gather at the element corners. Samples behind a wall or inside an object are moved out
     first (see :func:`_move_out`).
 
-    Returns one :class:`Lightmap` per target. Raises BakeCancelled when ``should_cancel`` says so.
+    In steps (see :mod:`radiosity_baker.core.steps`): one chunk of texels per ``next()``.
+    Returns one :class:`Lightmap` per target.
     """
     t0 = time.perf_counter()
     scene, h = result.scene, result.hierarchy
@@ -620,16 +633,10 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
         texel_sets.append((px, rasterize(px, tgt.width, tgt.height)))
         total += len(texel_sets[-1][1].x)
     done = 0
-
-    def report(message):
-        if progress is not None:
-            progress(0.1 + 0.9 * done / max(total, 1), message)
-
     out = []
     try:
-        if progress is not None:
-            progress(0.0, "lightmap: gathering the indirect light")
-        L_ind = indirect_radiance(result, caster, settings, should_cancel, tol)
+        yield Step(0.0, "lightmap: gathering the indirect light")
+        L_ind = yield from scaled(indirect_radiance_steps(result, caster, settings, tol), 0.0, 0.1)
         for tgt, (px, tex) in zip(targets, texel_sets):
             tface = np.asarray(tgt.face, np.int64)
             world = corners[tface[:, None], np.asarray(tgt.corner, np.int64)]      # (T, 3, 3)
@@ -642,8 +649,6 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
             radiance = np.zeros((n_tex, 3))
             moved_total = 0
             for a in range(0, n_tex, _TEXEL_CHUNK):
-                if should_cancel is not None and should_cancel():
-                    raise BakeCancelled("Bake cancelled; nothing was written")
                 b = min(a + _TEXEL_CHUNK, n_tex)
                 tri = tex.triangle[a:b]
                 face = tface[tri]
@@ -694,7 +699,8 @@ def bake_lightmaps(result, targets: Sequence[LightmapTarget], settings,
                                      / np.pi)
                     radiance[a:b] = L
                 done += b - a
-                report(f"lightmap {len(out) + 1}/{len(targets)}: {done}/{total} texels")
+                yield Step(0.1 + 0.9 * done / max(total, 1),
+                           f"lightmap {len(out) + 1}/{len(targets)}: {done}/{total} texels")
             image = np.zeros((tgt.height, tgt.width, 3))
             image[tex.y, tex.x] = radiance
             mask = tex.mask(tgt.width, tgt.height)

@@ -11,7 +11,8 @@ from .lights import direct_irradiance
 from .raycast import RayCaster
 from .scene import Scene, validate
 from .settings import BakeSettings
-from .solver import LUMINANCE, Solution, gather, scatter, solve
+from .solver import LUMINANCE, Solution, gather_steps, scatter, solve_steps
+from .steps import Step, drive, scaled
 from .tolerances import TOLERANCES
 
 log = logging.getLogger(__name__)
@@ -261,7 +262,7 @@ def _drop_coincident(scene, coincident):
              "takes part in the lighting, the others show its result"])
 
 
-def _show_coincident(full, coincident, h, sol, corner, side, mode):
+def _show_coincident(full, coincident, h, radiance, corner, side, mode):
     """Corner radiance and sides for every face of ``full``: the coincident copies show the
     result of the face that took part (its other side where they face opposite ways).
 
@@ -283,7 +284,7 @@ def _show_coincident(full, coincident, h, sol, corner, side, mode):
     shown = side[o] if mode == "AUTO" else dup_flip.astype(np.int8)
     recv = h.corner_receiver[o[:, None], dup_corner, shown.astype(np.int64)[:, None]]   # (d, 4)
     valid = full.geometry.faces[dup] >= 0
-    full_corner[dup] = np.where(valid[..., None], sol.receiver_radiance[np.maximum(recv, 0)], 0.0)
+    full_corner[dup] = np.where(valid[..., None], radiance[np.maximum(recv, 0)], 0.0)
     full_side[dup] = shown ^ dup_flip
     return full_corner, full_side, face_map, face_flip
 
@@ -363,6 +364,37 @@ def auto_sizes(scene: Scene, settings: BakeSettings):
     return float(element), float(max(patch, element))
 
 
+@dataclass(frozen=True)
+class Preview:
+    """A partial result between steps of a bake, for live display: what
+    :attr:`BakeResult.corner_radiance` would be if the bake stopped now (shot light plus the
+    ambient term for what is still unshot).
+
+    Attributes
+    ----------
+    scene : Scene — the validated scene (faces as :attr:`BakeResult.scene`)
+    corner_radiance : (F, 4, 3) float64
+    face_side : (F,) int8
+    unshot_fraction : float or None — None before the solve's first step (the emitters and the
+        direct light only)
+    """
+
+    scene: Scene
+    corner_radiance: np.ndarray
+    face_side: np.ndarray
+    unshot_fraction: Optional[float]
+
+
+def _shown(full, coincident, h, L, mode):
+    """(scene, corner (F, 4, 3), side (F,), face_map, face_flip) for every face of ``full`` from
+    receiver radiance ``L`` on ``h`` (built from ``full`` without its coincident copies)."""
+    corner, side = _choose_sides(h, L, mode)
+    if not len(coincident[0]):
+        return full, corner, side, None, None
+    corner, side, face_map, face_flip = _show_coincident(full, coincident, h, L, corner, side, mode)
+    return full, corner, side, face_map, face_flip
+
+
 def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
                progress: Optional[Callable[[float, str], None]] = None,
                should_cancel: Optional[Callable[[], bool]] = None,
@@ -386,15 +418,49 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     RadiosityError
         On bad input (message names the object or material), or BakeCancelled.
     """
+    return drive(bake_steps(scene, settings, tol), progress, should_cancel)
+
+
+def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERANCES):
+    """:func:`bake_scene` in steps (see :mod:`radiosity_baker.core.steps`); returns the
+    :class:`BakeResult`.
+
+    Each ``next()`` does a bounded piece of work — validation and the hierarchy, the direct
+    light, one shooting step (or sweep), one subdivision level — and yields a :class:`Step`;
+    solve steps carry their unshot fraction and a :class:`Preview`. Closing the generator stops
+    the bake; bad input raises :class:`RadiosityError` from the first ``next()``.
+    """
     seconds = {}
     warnings = list(scene.warnings)
     done = [0.0]
 
-    def report(fraction, message):
+    def step(fraction, message, **kw):
         # Never backwards: overshooting can raise the unshot power for a step.
         done[0] = max(done[0], min(1.0, float(fraction)))
-        if progress is not None:
-            progress(done[0], message)
+        return Step(done[0], message, **kw)
+
+    def preview(hh, radiance, unshot):
+        # A Preview of the receiver radiance ``radiance()`` on hierarchy ``hh``, made on call.
+        def make():
+            sc, corner, side, _, _ = _shown(full, coincident, hh, radiance(), settings.side_output)
+            return Preview(sc, corner, side, unshot)
+        return make
+
+    def monotone(steps, hh=None):
+        # The inner computation's steps with the bake's never-decreasing fraction; a solver's
+        # (R, 3) previews on ``hh`` become Previews.
+        try:
+            while True:
+                try:
+                    s = next(steps)
+                except StopIteration as stop:
+                    return stop.value
+                shown = (preview(hh, s.preview, s.unshot_fraction)
+                         if hh is not None and s.preview is not None else None)
+                yield step(s.fraction, s.message, unshot_fraction=s.unshot_fraction,
+                           preview=shown)
+        finally:
+            steps.close()
 
     t = time.perf_counter()
     scene, more = validate(scene, settings.skip_degenerate, tol)
@@ -407,6 +473,7 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     element_size, patch_size = auto_sizes(scene, settings)
     h = build_hierarchy(scene, element_size, patch_size, tol, depth=settings.max_depth)
     seconds["hierarchy"] = time.perf_counter() - t
+    yield step(0.01, f"{h.n_patches // 2} patches, {h.n_elements // 2} elements")
 
     t = time.perf_counter()
     tris, _ = h.grid.triangles()
@@ -416,6 +483,7 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     try:
         t = time.perf_counter()
         E_direct = _direct(scene, h, caster, settings, tol)
+        yield step(0.02, "direct light")
         # Adaptive subdivision, first by the first bounce of light (Blender lights, and one shot
         # of every emitting patch — cheap: only emitters shoot, only new vertices are lit again):
         # elements across which it changes fast (a shadow edge, the hot spot on a ceiling next
@@ -426,15 +494,17 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
         # time on the Cornell box).
         emits = bool((h.receiver_emission > 0).any()) and settings.element_output
 
-        def first_bounce(hh, receivers, e_direct):
+        def first_bounce(hh, receivers, e_direct, lo, hi):
             if not emits:
                 return hh.receiver_emission[receivers] + _scatter_direct(hh, receivers, e_direct)
-            return gather(hh, hh.receiver_emission, receivers, e_direct, caster, settings,
-                          should_cancel=should_cancel, tol=tol)
+            return (yield from monotone(scaled(
+                gather_steps(hh, hh.receiver_emission, receivers, e_direct, caster, settings,
+                             tol=tol), lo, hi)))
 
         if settings.max_depth and (len(scene.lights) or emits):
-            lit = first_bounce(h, np.arange(h.n_receivers), E_direct)
-            for _ in range(settings.max_depth if settings.element_output else 1):
+            lit = yield from first_bounce(h, np.arange(h.n_receivers), E_direct, 0.02, 0.03)
+            levels = settings.max_depth if settings.element_output else 1
+            for level in range(levels):
                 split = _split_mask(h, lit, settings)
                 if not split.any():
                     break
@@ -443,14 +513,18 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
                 new = ref.new_receivers
                 e_new = _direct(scene, h, caster, settings, tol, new, salt=2 + len(new))
                 E_direct = _carry(ref, E_direct, e_new)
-                lit = _carry(ref, lit, first_bounce(h, new, E_direct[new]))
+                lo = 0.03 + 0.02 * level / levels
+                lit = _carry(ref, lit, (yield from first_bounce(h, new, E_direct[new], lo,
+                                                                lo + 0.02 / levels)))
+                yield step(lo + 0.02 / levels, f"subdivided by the direct light: "
+                           f"{h.n_elements // 2} elements")
         seconds["direct"] = time.perf_counter() - t
-        report(0.05, f"{h.n_patches // 2} patches, {h.n_elements // 2} elements; direct light done")
+        yield step(0.05, f"{h.n_patches // 2} patches, {h.n_elements // 2} elements; direct "
+                   "light done")
 
         t = time.perf_counter()
-        sol = solve(h, E_direct, caster, settings,
-                    progress=lambda f, m: report(0.05 + 0.85 * f, m),
-                    should_cancel=should_cancel, tol=tol)
+        sol = yield from monotone(scaled(solve_steps(h, E_direct, caster, settings, tol),
+                                         0.05, 0.9), hh=h)
         seconds["form_factors"] = sol.seconds_form_factors
         seconds["solve"] = time.perf_counter() - t - sol.seconds_form_factors
 
@@ -459,7 +533,8 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
         t = time.perf_counter()
         L = sol.receiver_radiance
         reached = sol.gathered
-        for level in range(settings.max_depth if settings.element_output else 0):
+        levels = settings.max_depth if settings.element_output else 0
+        for level in range(levels):
             split = _split_mask(h, L, settings)
             if not split.any():
                 break
@@ -470,17 +545,19 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
                                                      salt=3 + level))
             L = _carry(ref, L, None)
             reached = _carry(ref, reached[:, None].astype(np.float64), None)[:, 0] > 0
-            L[new] = gather(h, L, new, E_direct[new], caster, settings, ambient=sol.ambient,
-                            reached=reached, should_cancel=should_cancel, tol=tol)
+            lo = 0.9 + 0.1 * level / levels
+            L[new] = yield from monotone(scaled(
+                gather_steps(h, L, new, E_direct[new], caster, settings, ambient=sol.ambient,
+                             reached=reached, tol=tol), lo, lo + 0.1 / levels))
             reached[new] = L[new].max(axis=1) > 0
-            report(0.9 + 0.1 * (level + 1) / settings.max_depth,
-                   f"subdivided: {h.n_elements // 2} elements")
+            yield step(lo + 0.1 / levels, f"subdivided: {h.n_elements // 2} elements",
+                       unshot_fraction=sol.unshot_fraction,
+                       preview=preview(h, lambda L=L: L, sol.unshot_fraction))
         seconds["subdivide"] = time.perf_counter() - t
         rays = caster.rays_cast
     finally:
         caster.close()
     sol = replace(sol, receiver_radiance=L, gathered=reached)
-
     if sol.energy is not None and sol.energy.error > 1e-3:
         # A bookkeeping failure, not bad input: power appeared or vanished in the solve.
         raise FloatingPointError(f"Energy balance off by {sol.energy.error:.2e} of the emitted "
@@ -495,15 +572,11 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
         warnings.append(f"Stopped at the shot/time limit with {sol.unshot_fraction:.1%} of the power "
                         f"unshot (target {settings.unshot_threshold:.1%})")
     t = time.perf_counter()
-    corner, side = _choose_sides(h, sol.receiver_radiance, settings.side_output)
+    scene, corner, side, face_map, face_flip = _shown(full, coincident, h, sol.receiver_radiance,
+                                                      settings.side_output)
     seconds["output"] = time.perf_counter() - t
     if not np.isfinite(corner).all():  # never write NaN: this is a bug, not bad input
         raise FloatingPointError("Non-finite radiance computed; nothing was written")
-    face_map = face_flip = None
-    if len(coincident[0]):
-        corner, side, face_map, face_flip = _show_coincident(full, coincident, h, sol, corner,
-                                                             side, settings.side_output)
-        scene = full
     rep = BakeReport(seconds=seconds, patches=h.n_patches, elements=h.n_elements,
                      receivers=h.n_receivers, shots=sol.shots, rays=rays,
                      unshot_fraction=sol.unshot_fraction, element_size=element_size,
@@ -513,5 +586,5 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
                      solver=sol.solver, iterations=sol.steps, error_estimate=sol.error_estimate,
                      energy=_energy_dict(sol.energy))
     log.info("bake: %s", rep.summary())
-    report(1.0, "done")
+    yield step(1.0, "done")
     return BakeResult(scene, h, sol, corner, side, rep, face_map, face_flip, E_direct)

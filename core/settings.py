@@ -200,3 +200,30 @@ class BakeSettings:
     def with_(self, **changes) -> "BakeSettings":
         """A copy with some fields changed."""
         return replace(self, **changes)
+
+
+#: Quality presets: name → (label, description, the BakeSettings fields they set). Element size
+#: and outputs are the scene's business and are never changed by a preset.
+PRESETS = {
+    "PREVIEW": ("Preview", "seconds: coarse subdivision, few samples, stops at 5 % unshot",
+                dict(unshot_threshold=0.05, max_depth=1, light_samples=8, visibility_samples=4,
+                     lightmap_density=16.0, lightmap_samples=16, lightmap_supersampling=1)),
+    "MEDIUM": ("Medium", "the defaults: subdivision depth 3, stops at 1 % unshot",
+               dict(unshot_threshold=0.01, max_depth=3, light_samples=16, visibility_samples=16,
+                    lightmap_density=32.0, lightmap_samples=64, lightmap_supersampling=4)),
+    "HIGH": ("High", "finer shadows and less noise: depth 4, stops at 0.3 % unshot",
+             dict(unshot_threshold=0.003, max_depth=4, light_samples=64, visibility_samples=32,
+                  lightmap_density=64.0, lightmap_samples=128, lightmap_supersampling=4)),
+    "PRODUCTION": ("Production", "final bakes: depth 5, stops at 0.1 % unshot, many samples",
+                   dict(unshot_threshold=0.001, max_depth=5, light_samples=256,
+                        visibility_samples=64, lightmap_density=128.0, lightmap_samples=256,
+                        lightmap_supersampling=8)),
+}
+
+
+def preset_settings(name: str, **changes) -> BakeSettings:
+    """The settings of preset ``name`` (see :data:`PRESETS`), with ``changes`` applied on top."""
+    key = str(name).upper()
+    if key not in PRESETS:
+        raise InvalidSettingsError(f"Unknown preset {name!r}; one of {', '.join(PRESETS)}")
+    return BakeSettings.from_kwargs(**dict(PRESETS[key][2], **changes))

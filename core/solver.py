@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-from .errors import BakeCancelled
+from .steps import Step, drive
 from .hemicube import hemicube_cells, local_frames
 from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons,
                          stratified_unit_square, sub_templates)
@@ -905,14 +905,21 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
     -------
     Solution
     """
+    return drive(solve_steps(h, direct_irradiance, caster, settings, tol), progress, should_cancel)
+
+
+def solve_steps(h, direct_irradiance, caster, settings, tol=TOLERANCES):
+    """:func:`solve` in steps (see :mod:`radiosity_baker.core.steps`): one shooting step or
+    sweep per ``next()``, each yielding its unshot fraction and a preview of the (R, 3) receiver
+    radiance so far (with the ambient term); returns the :class:`Solution`."""
     rng = np.random.default_rng(settings.seed)
     rows = _Rows(h, caster, settings, tol, rng)
     ctx = _Context(h, direct_irradiance, rows)
     method = choose_solver(h, settings)
     try:
         if method == "PROGRESSIVE":
-            return _progressive(ctx, settings, progress, should_cancel, tol)
-        return _gathering(ctx, settings, method == "JACOBI", progress, should_cancel)
+            return (yield from _progressive(ctx, settings, tol))
+        return (yield from _gathering(ctx, settings, method == "JACOBI"))
     finally:
         if rows.pool is not None:
             rows.pool.shutdown(wait=False)
@@ -946,7 +953,7 @@ def _receiving(h, gathered):
                        minlength=h.n_patches) > 0
 
 
-def _progressive(ctx, settings, progress, should_cancel, tol):
+def _progressive(ctx, settings, tol):
     """Progressive refinement shooting with overshooting.
 
     Unshot radiance is signed: with ``settings.overshoot`` a shooting patch also shoots the light
@@ -986,13 +993,21 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
     shots = steps = 0
     step_cap = _step_cap(h)
     size = patch_size()                               # unsigned unshot power per patch
+
+    def preview():
+        # What the display shows between steps (Cohen et al. 1988): the light shot so far plus
+        # the ambient term for what is still unshot.
+        if not settings.ambient:
+            return np.maximum(L, 0.0)
+        amb, _, _ = ctx.ambient(gathered, power[_receiving(h, gathered)].sum(axis=0))
+        amb = np.maximum(amb, 0.0)
+        return np.maximum(L + np.where(gathered[:, None], ctx.albedo * amb[None, :], 0.0), 0.0)
+
     t_start = time.perf_counter()
     while total0 > 0:
         left = float(size.sum())
         if left <= settings.unshot_threshold * (total0 - escaped):
             break
-        if should_cancel is not None and should_cancel():
-            raise BakeCancelled("Bake cancelled; nothing was written")
         if shots >= settings.max_shots or time.perf_counter() - t_start > settings.max_seconds:
             break
         extra_all = np.zeros((h.n_patches, 3))
@@ -1050,12 +1065,11 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
                         "unshot power rose"
         shots += len(chosen)
         steps += 1
-        if progress is not None:
-            now = float(size.sum())
-            kept = max(total0 - escaped, 1e-300)
-            frac = _progress_fraction(now, kept, settings.unshot_threshold)
-            progress(frac, f"shot {shots} patches, unshot {min(now / kept, 1.0):.2%}"
-                     + _eta(t_start, frac))
+        now = float(size.sum())
+        kept = max(total0 - escaped, 1e-300)
+        frac = _progress_fraction(now, kept, settings.unshot_threshold)
+        yield Step(frac, f"shot {shots} patches, unshot {min(now / kept, 1.0):.2%}"
+                   + _eta(t_start, frac), unshot_fraction=now / kept, preview=preview)
     receives = _receiving(h, gathered)
     unshot_abs = np.einsum("e,ek,ekc->c", h.element_area, w, np.abs(corner_unshot))
     return ctx.finish(L, gathered, power[receives].sum(axis=0), power.sum(axis=0), unshot_abs,
@@ -1063,7 +1077,7 @@ def _progressive(ctx, settings, progress, should_cancel, tol):
                       steps=steps)
 
 
-def _gathering(ctx, settings, jacobi, progress, should_cancel):
+def _gathering(ctx, settings, jacobi):
     """Full-matrix gathering: Gauss-Seidel (or Jacobi) sweeps of L = L₀ + S(K L).
 
     K (R, R) maps exitant radiance at the receivers (the shooters' element corners) to incident
@@ -1072,7 +1086,6 @@ def _gathering(ctx, settings, jacobi, progress, should_cancel):
     Gauss-Seidel updates blocks of receivers (both sides together, for transmission) in place.
     """
     h, rows, R, ev, w = ctx.h, ctx.rows, ctx.R, ctx.ev, ctx.w
-    report = progress or (lambda f, m: None)
     t_start = time.perf_counter()
     K = np.zeros((R, R))
     flat = K.reshape(-1)
@@ -1086,8 +1099,6 @@ def _gathering(ctx, settings, jacobi, progress, should_cancel):
             np.add.at(flat, idx[m] * R + ev[elem[m], k], coef[m, k])
 
     for a in range(0, len(patches), batch):
-        if should_cancel is not None and should_cancel():
-            raise BakeCancelled("Bake cancelled; nothing was written")
         got = rows.full_rows(patches[a:a + batch])
         add(*_entries(got, w, None, ev))
         near = [g for g in got if len(g[3])]
@@ -1096,8 +1107,9 @@ def _gathering(ctx, settings, jacobi, progress, should_cancel):
             f = np.zeros(0, np.float64)
             near_rows += [(e, e, f, g[3], g[4], g[5]) for g in near]
         frac = 0.5 * min(1.0, (a + batch) / len(patches))
-        report(frac, f"form factors: {min(a + batch, len(patches))} of {len(patches)} patches"
-               + _eta(t_start, frac))
+        # Until the sweeps start, the display shows the emitters and the direct light.
+        yield Step(frac, f"form factors: {min(a + batch, len(patches))} of {len(patches)} "
+                   "patches" + _eta(t_start, frac), preview=lambda: np.maximum(ctx.L0, 0.0))
     # Which receivers light reaches (the fixed point of "gathers from a reached corner"), then
     # near entries re-weighted over reached corners as the shooting solver does.
     reached = ctx.lit | (h.receiver_emission.max(axis=1) > 0)
@@ -1139,8 +1151,6 @@ def _gathering(ctx, settings, jacobi, progress, should_cancel):
         left = float(unshot_abs @ LUMINANCE)
         if ctx.emitted <= 0 or left <= settings.unshot_threshold * kept:
             break
-        if should_cancel is not None and should_cancel():
-            raise BakeCancelled("Bake cancelled; nothing was written")
         if sweeps >= max_sweeps or time.perf_counter() - t_start > settings.max_seconds:
             break
         if jacobi:
@@ -1164,8 +1174,9 @@ def _gathering(ctx, settings, jacobi, progress, should_cancel):
             if (ctx.rw @ np.abs(res_c)) @ LUMINANCE < (ctx.rw @ np.abs(res)) @ LUMINANCE:
                 L, KL, res = L + corr, KL_c, res_c
         frac = 0.5 + 0.5 * _progress_fraction(left, max(kept, 1e-300), settings.unshot_threshold)
-        report(frac, f"sweep {sweeps}, unshot {min(left / max(kept, 1e-300), 1.0):.2%}"
-               + _eta(t_solve, (frac - 0.5) * 2))
+        yield Step(frac, f"sweep {sweeps}, unshot {min(left / max(kept, 1e-300), 1.0):.2%}"
+                   + _eta(t_solve, (frac - 0.5) * 2), unshot_fraction=left / max(kept, 1e-300),
+                   preview=lambda: np.maximum(L + res, 0.0))
     absorbed = float((ctx.rw @ (KL * (1 - ctx.albedo))) @ LUMINANCE)
     # The residual is the light the next Jacobi step adds: in the shown result it is the unshot
     # light the shooting solver would show (received, not yet passed on), which the ambient term
@@ -1201,10 +1212,18 @@ def gather(h, radiance, receivers, direct_irradiance, caster, settings, ambient=
     -------
     (n, 3) float64 exitant radiance at ``receivers``.
     """
+    return drive(gather_steps(h, radiance, receivers, direct_irradiance, caster, settings,
+                              ambient, reached, tol), should_cancel=should_cancel)
+
+
+def gather_steps(h, radiance, receivers, direct_irradiance, caster, settings, ambient=None,
+                 reached=None, tol=TOLERANCES):
+    """:func:`gather` in steps: one batch of shooting patches per ``next()``."""
     receivers = np.asarray(receivers, np.int64)
     R = h.n_receivers
     if len(receivers) == 0:
         return np.zeros((0, 3))
+        yield  # a generator even then
     rng = np.random.default_rng(settings.seed + 7)
     rows = _Rows(h, caster, settings, tol, rng)
     ev = h.element_vertices
@@ -1217,10 +1236,10 @@ def gather(h, radiance, receivers, direct_irradiance, caster, settings, ambient=
                                          minlength=h.n_patches) > 0)
     try:
         for a in range(0, len(patches), batch):
-            if should_cancel is not None and should_cancel():
-                raise BakeCancelled("Bake cancelled; nothing was written")
             got = rows.gather_rows(patches[a:a + batch], receivers)
             incident += _incident(got, corner, w, reachable, ev, R)
+            done = min(a + batch, len(patches))
+            yield Step(done / len(patches), f"gathered from {done} of {len(patches)} patches")
     finally:
         if rows.pool is not None:
             rows.pool.shutdown(wait=False)

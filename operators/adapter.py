@@ -508,6 +508,62 @@ def write_attributes(export, result, attribute_name):
     return written, notes
 
 
+def attribute_snapshot(export, attribute_name):
+    """What :func:`write_attributes` with ``attribute_name`` would change on the targets' meshes
+    (the attribute's data, the active and render colour attributes, the bake's tag), so that
+    :func:`restore_attributes` can put it back exactly — for a live preview that is cancelled.
+    """
+    snap = {}
+    for _, obj in export.targets:
+        mesh = obj.data
+        if mesh.name in snap:
+            continue
+        attrs = mesh.color_attributes
+        attr = attrs.get(attribute_name)
+        data = None
+        if attr is not None:
+            n = len(attr.data)
+            values = np.zeros(n * 4, np.float32)
+            if attr.data_type in ("FLOAT_COLOR", "BYTE_COLOR"):
+                attr.data.foreach_get("color", values)
+            data = (attr.domain, attr.data_type, values)
+        tag = mesh.get(TAG)
+        snap[mesh.name] = dict(mesh=mesh, data=data,
+                               tag=None if tag is None else tag.to_dict(),
+                               active=attrs.active_color_name,
+                               render=attrs.render_color_index)
+    return snap
+
+
+def restore_attributes(snapshot, attribute_name):
+    """Undo :func:`write_attributes` on the meshes of an :func:`attribute_snapshot`."""
+    for item in snapshot.values():
+        mesh = item["mesh"]
+        attrs = mesh.color_attributes
+        attr = attrs.get(attribute_name)
+        data = item["data"]
+        if data is None:
+            if attr is not None:
+                attrs.remove(attr)
+        else:
+            domain, data_type, values = data
+            if attr is None or attr.domain != domain or attr.data_type != data_type:
+                if attr is not None:
+                    attrs.remove(attr)
+                attr = attrs.new(attribute_name, data_type, domain)
+            attr.data.foreach_set("color", values)
+        if item["active"] and item["active"] in attrs:
+            attrs.active_color = attrs[item["active"]]
+        if 0 <= item["render"] < len(attrs):
+            attrs.render_color_index = item["render"]
+        if item["tag"] is None:
+            if TAG in mesh:
+                del mesh[TAG]
+        else:
+            mesh[TAG] = item["tag"]
+        mesh.update()
+
+
 def write_refined_copies(export, result, attribute_name, context):
     """New mesh objects at element resolution, in a 'Radiosity Results' collection."""
     h = result.hierarchy

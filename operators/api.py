@@ -10,9 +10,11 @@ import time
 
 import bpy
 
-from ..core import BakeSettings, bake_scene
-from ..core.errors import InvalidSettingsError
-from ..core.lightmap import bake_lightmaps
+from ..core import BakeReport, BakeSettings, bake_steps
+from ..core.errors import BakeCancelled, InvalidSettingsError, RadiosityError
+from ..core.lightmap import bake_lightmaps_steps
+from ..core.settings import preset_settings
+from ..core.steps import scaled
 from . import adapter
 
 log = logging.getLogger(__name__)
@@ -36,8 +38,13 @@ def split_options(kwargs):
         else:
             engine[key] = value
     settings = engine.pop("settings", None)
+    preset = engine.pop("preset", None)
+    if settings is not None and preset is not None:
+        raise InvalidSettingsError("Give either settings= or preset=, not both")
     if settings is not None:
         settings = settings.with_(**engine) if engine else settings
+    elif preset is not None:
+        settings = preset_settings(preset, **engine)   # the preset, then the keywords on top
     else:
         settings = BakeSettings.from_kwargs(**engine)
     if out["output"] not in OUTPUTS:
@@ -68,6 +75,212 @@ class _Context:
         return self._depsgraph
 
 
+#: The colour attribute a live preview writes when the output is not a colour attribute
+#: (removed when the bake finishes or is cancelled).
+PREVIEW_ATTRIBUTE = "Radiosity Preview"
+
+
+class BakeJob:
+    """One bake of a Blender scene in steps: the stepper the modal operator drives from a timer,
+    and tests and headless runs drive directly.
+
+    ``BakeJob(scene, **options)`` reads and checks the scene (raising :class:`RadiosityError`
+    before anything is written); each :meth:`step` does a bounded piece of the work; the bake is
+    written by :meth:`finish`, or abandoned by :meth:`cancel`. Between steps :meth:`preview`
+    writes the partial solution into a colour attribute for the viewport; :meth:`cancel` takes
+    it away again, so a cancelled bake leaves the .blend exactly as it was (unless asked to keep
+    the partial result).
+
+    Attributes
+    ----------
+    fraction : float — done, 0..1; message : str — what the last step did
+    unshot_fraction : float or None — of the solve, after the last solve step
+    state : str — 'RUNNING', 'SOLVED' (ready to write), 'FINISHED', 'CANCELLED' or 'FAILED'
+    result : core BakeResult or None — once the solve (and lightmap stage) is done
+    report : BakeReport or None — after :meth:`finish`
+    """
+
+    def __init__(self, scene=None, progress=None, **kwargs):
+        settings, out = split_options(kwargs)
+        self.settings, self.options, self.progress = settings, out, progress
+        self.ctx = _Context(scene)
+        self.export = adapter.export_scene(self.ctx, selected_only=out["selected_only"])
+        self.refined = out["output"] == "REFINED_COPY"
+        self.lightmaps = out["output"] in ("LIGHTMAP", "BOTH")
+        self.attributes = out["output"] in ("ATTRIBUTE", "BOTH")
+        if self.refined and not settings.element_output:
+            self.settings = settings = settings.with_(element_output=True)  # copies show elements
+        if self.attributes or self.refined:
+            adapter.check_writable(self.export, out["attribute_name"], self.refined)
+        self.groups = (adapter.plan_lightmaps(self.export, settings, out["lightmap_uv"],
+                                              out["lightmap_shared"]) if self.lightmaps else [])
+        self.preview_attribute = out["attribute_name"] if self.attributes else PREVIEW_ATTRIBUTE
+        self.fraction, self.message, self.unshot_fraction = 0.0, "starting", None
+        self.state = "RUNNING"
+        self.report = None
+        self.result = None            # the core BakeResult, once solved
+        self._partial = None          # callable → core Preview, valid until the next step
+        self._snapshot = None         # what the preview changed, to put back
+        self._output = None
+        self._steps = self._run()
+
+    # -- the work -----------------------------------------------------------------------------
+    def _run(self):
+        settings, out = self.settings, self.options
+        share = 0.8 if self.lightmaps else 1.0
+        result = yield from scaled(bake_steps(self.export.scene, settings), 0.0, share)
+        notes, maps, targets = [], [], []
+        if self.lightmaps:
+            t = time.perf_counter()
+            targets, more = adapter.lightmap_targets(self.export, result, self.groups, settings,
+                                                     out["lightmap_uv"])
+            notes += more
+            maps = yield from scaled(bake_lightmaps_steps(result, targets, settings), share, 1.0)
+            result = dataclasses.replace(result, report=dataclasses.replace(
+                result.report, seconds=dict(result.report.seconds,
+                                            lightmap=time.perf_counter() - t),
+                lightmap_texels=int(sum(m.mask.sum() for m in maps))))
+        return result, targets, maps, notes
+
+    def step(self, seconds=0.0):
+        """Do at least one piece of work, and more until ``seconds`` have passed; returns True
+        while there is more to do (False once the bake is ready for :meth:`finish`)."""
+        if self.state != "RUNNING":
+            return False
+        t_end = time.perf_counter() + seconds
+        try:
+            while True:
+                try:
+                    step = next(self._steps)
+                except StopIteration as stop:
+                    self._output = stop.value
+                    self.result = stop.value[0]
+                    self.state, self.fraction, self._partial = "SOLVED", 1.0, None
+                    return False
+                self.fraction, self.message = step.fraction, step.message
+                if step.unshot_fraction is not None:
+                    self.unshot_fraction = step.unshot_fraction
+                if step.preview is not None:
+                    self._partial = step.preview
+                if self.progress is not None:
+                    self.progress(step.fraction, step.message)
+                if time.perf_counter() >= t_end:
+                    return True
+        except BaseException:
+            self.state = "FAILED"
+            self._restore()
+            raise
+
+    def partial(self):
+        """The latest partial result (a core :class:`Preview`: corner radiance and unshot
+        fraction), or None before the solve's first step and after it."""
+        return self._partial() if self._partial is not None else None
+
+    # -- live preview -------------------------------------------------------------------------
+    def preview(self):
+        """Write the latest partial result into the preview colour attribute (the output
+        attribute, or 'Radiosity Preview' for other outputs) and make it the active one.
+        Returns False when there is nothing to show or the name belongs to the user."""
+        partial = self.partial()
+        if partial is None:
+            return False
+        name = self.preview_attribute
+        if self._snapshot is None:
+            if not self.attributes:
+                try:
+                    adapter.check_writable(self.export, name, False)
+                except RadiosityError:
+                    return False
+            self._snapshot = adapter.attribute_snapshot(self.export, name)
+        adapter.write_attributes(self.export, partial, name)
+        return True
+
+    def _restore(self):
+        if self._snapshot is not None:
+            adapter.restore_attributes(self._snapshot, self.preview_attribute)
+            self._snapshot = None
+
+    # -- the end ------------------------------------------------------------------------------
+    def cancel(self, keep_partial=False):
+        """Stop the bake. Everything the preview wrote is put back, so the scene is exactly as
+        before — or, with ``keep_partial``, the latest partial result is written as the output
+        colour attribute (output 'ATTRIBUTE' or 'BOTH' only). Returns a report of the partial
+        result written, or None."""
+        if self.state in ("FINISHED", "CANCELLED"):
+            return None
+        partial = self.partial() if keep_partial and self.attributes else None
+        self._steps.close()
+        self._restore()
+        self.state = "CANCELLED"
+        if partial is None:
+            return None
+        name = self.options["attribute_name"]
+        written, notes = adapter.write_attributes(self.export, partial, name)
+        if self.options["material_hookup"]:
+            adapter.hook_materials([o for _, o in self.export.targets if o.name in written], name)
+        left = ("" if partial.unshot_fraction is None
+                else f" with {partial.unshot_fraction:.1%} of the power unshot")
+        warning = f"Cancelled at {self.fraction:.0%}{left}: the partial result was kept"
+        self.report = BakeReport(seconds={}, patches=0, elements=0, receivers=0, shots=0, rays=0,
+                                 unshot_fraction=(1.0 if partial.unshot_fraction is None
+                                                  else partial.unshot_fraction), element_size=0.0,
+                                 patch_size=0.0, warnings=tuple(notes) + (warning,),
+                                 objects=tuple(written))
+        self._store_report()
+        return self.report
+
+    def finish(self):
+        """Run what is left, then write the result; returns the :class:`BakeReport`."""
+        if self.state == "FINISHED":
+            return self.report
+        if self.state not in ("RUNNING", "SOLVED"):
+            raise RuntimeError(f"the bake was {self.state.lower()}")
+        while self.step(60.0):
+            pass
+        self._restore()
+        result, targets, maps, notes = self._output
+        self.report = _write(self, result, targets, maps, list(notes))
+        self.state = "FINISHED"
+        self._store_report()
+        return self.report
+
+    def _store_report(self):
+        scene = self.ctx.scene
+        if hasattr(scene, "radiosity"):
+            scene.radiosity.last_report = json.dumps(self.report.as_dict())
+        for w in self.report.warnings:
+            log.warning(w)
+
+
+def _write(job, result, targets, maps, notes):
+    """Everything a finished bake writes (nothing before this did); returns the report."""
+    export, groups, out, ctx = job.export, job.groups, job.options, job.ctx
+    written, images = [], []
+    hooked_objects = []
+    if job.refined:
+        written = adapter.write_refined_copies(export, result, out["attribute_name"], ctx)
+        hooked_objects = [ctx.scene.objects[n] for n in written if n in ctx.scene.objects]
+    elif job.attributes:
+        written, more = adapter.write_attributes(export, result, out["attribute_name"])
+        notes += more
+        hooked_objects = [obj for _, obj in export.targets if obj.name in written]
+    if job.lightmaps:
+        images, more = adapter.write_lightmaps(export, result, groups, targets, maps,
+                                               out["lightmap_uv"], out["lightmap_save"],
+                                               ctx.scene)
+        notes += more
+        written = sorted(set(written) | {o.name for g in groups for _, o in g.objects})
+    if out["material_hookup"]:
+        if job.lightmaps:
+            adapter.hook_lightmap_materials(groups, images, out["lightmap_uv"],
+                                            multiply=job.settings.lightmap_content == "IRRADIANCE")
+        else:
+            adapter.hook_materials(hooked_objects, out["attribute_name"])
+    return dataclasses.replace(result.report, objects=tuple(written),
+                               warnings=tuple(result.report.warnings) + tuple(notes),
+                               lightmaps=tuple(i.name for i in images))
+
+
 def bake(scene=None, progress=None, should_cancel=None, **kwargs):
     """Bake ``scene`` and write the result; returns the :class:`BakeReport`.
 
@@ -76,7 +289,8 @@ def bake(scene=None, progress=None, should_cancel=None, **kwargs):
     scene : bpy.types.Scene or None — default: the context scene
     progress : callable(fraction, message) or None
     should_cancel : callable() -> bool or None
-    **kwargs : BakeSettings fields (or ``settings=BakeSettings(...)``) and the output options
+    **kwargs : BakeSettings fields (or ``settings=BakeSettings(...)``, or ``preset='PREVIEW'``,
+        'MEDIUM', 'HIGH' or 'PRODUCTION' with fields on top) and the output options
         ``selected_only``, ``output`` ('ATTRIBUTE', 'REFINED_COPY', 'LIGHTMAP' or 'BOTH' —
         attributes and lightmaps), ``attribute_name``, ``material_hookup`` (show the result in
         the viewport and renders), ``lightmap_uv`` (the lightmap UV map: made with xatlas, or
@@ -88,66 +302,12 @@ def bake(scene=None, progress=None, should_cancel=None, **kwargs):
     ------
     RadiosityError — with a message for the user; nothing is written then.
     """
-    settings, out = split_options(kwargs)
-    ctx = _Context(scene)
-    export = adapter.export_scene(ctx, selected_only=out["selected_only"])
-    refined = out["output"] == "REFINED_COPY"
-    lightmaps = out["output"] in ("LIGHTMAP", "BOTH")
-    attributes = out["output"] in ("ATTRIBUTE", "BOTH")
-    if refined and not settings.element_output:
-        settings = settings.with_(element_output=True)   # the copies show every element
-    if attributes or refined:
-        adapter.check_writable(export, out["attribute_name"], refined)
-    groups = (adapter.plan_lightmaps(export, settings, out["lightmap_uv"], out["lightmap_shared"])
-              if lightmaps else [])
-    solve_share = 0.8 if lightmaps else 1.0
-    result = bake_scene(export.scene, settings, should_cancel=should_cancel,
-                        progress=(None if progress is None
-                                  else lambda f, m: progress(solve_share * f, m)))
-    notes = []
-    maps = []
-    if lightmaps:
-        t = time.perf_counter()
-        targets, more = adapter.lightmap_targets(export, result, groups, settings,
-                                                 out["lightmap_uv"])
-        notes += more
-        maps = bake_lightmaps(result, targets, settings, should_cancel=should_cancel,
-                              progress=(None if progress is None else
-                                        lambda f, m: progress(0.8 + 0.2 * f, m)))
-        result = dataclasses.replace(result, report=dataclasses.replace(
-            result.report, seconds=dict(result.report.seconds, lightmap=time.perf_counter() - t),
-            lightmap_texels=int(sum(m.mask.sum() for m in maps))))
-
-    # Everything below writes; nothing above did.
-    written = []
-    images = []
-    if refined:
-        written = adapter.write_refined_copies(export, result, out["attribute_name"], ctx)
-        hooked_objects = [ctx.scene.objects[n] for n in written if n in ctx.scene.objects]
-    elif attributes:
-        written, more = adapter.write_attributes(export, result, out["attribute_name"])
-        notes += more
-        hooked_objects = [obj for _, obj in export.targets if obj.name in written]
-    if lightmaps:
-        images, more = adapter.write_lightmaps(export, result, groups, targets, maps,
-                                               out["lightmap_uv"], out["lightmap_save"],
-                                               ctx.scene)
-        notes += more
-        written = sorted(set(written) | {o.name for g in groups for _, o in g.objects})
-    if out["material_hookup"]:
-        if lightmaps:
-            adapter.hook_lightmap_materials(groups, images, out["lightmap_uv"],
-                                            multiply=settings.lightmap_content == "IRRADIANCE")
-        else:
-            adapter.hook_materials(hooked_objects, out["attribute_name"])
-    report = dataclasses.replace(result.report, objects=tuple(written),
-                                 warnings=tuple(result.report.warnings) + tuple(notes),
-                                 lightmaps=tuple(i.name for i in images))
-    if hasattr(ctx.scene, "radiosity"):
-        ctx.scene.radiosity.last_report = json.dumps(report.as_dict())
-    for w in report.warnings:
-        log.warning(w)
-    return report
+    job = BakeJob(scene, progress=progress, **kwargs)
+    while job.step():
+        if should_cancel is not None and should_cancel():
+            job.cancel()
+            raise BakeCancelled("Bake cancelled; nothing was written")
+    return job.finish()
 
 
 def clear(scene=None):

@@ -1,9 +1,24 @@
-"""Operators: Bake and Clear. Thin: read settings, call the API, report."""
+"""Operators: Bake (modal in the UI, synchronous in scripts and background mode), Clear and the
+quality presets. Thin: read settings, drive the :class:`~.api.BakeJob`, report."""
+import time
+
 import bpy
 
-from ..addon.properties import core_settings, setting_props
+from ..addon.properties import apply_preset, core_settings, setting_props
 from ..core.errors import RadiosityError
+from ..core.settings import PRESETS
 from . import api
+
+#: Events the modal bake lets through to Blender: looking around the viewport while the light
+#: converges. Everything else (edits that could delete what is being baked) waits for the bake.
+_NAVIGATION = {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE", "WHEELINMOUSE", "WHEELOUTMOUSE",
+               "MOUSEMOVE", "INBETWEEN_MOUSEMOVE", "TRACKPADPAN", "TRACKPADZOOM", "MOUSEROTATE",
+               "MOUSESMARTZOOM", "NDOF_MOTION", "NUMPAD_0", "NUMPAD_1", "NUMPAD_2", "NUMPAD_3",
+               "NUMPAD_4", "NUMPAD_5", "NUMPAD_6", "NUMPAD_7", "NUMPAD_8", "NUMPAD_9",
+               "NUMPAD_PERIOD", "NUMPAD_PLUS", "NUMPAD_MINUS", "NUMPAD_SLASH", "TIMER_REPORT"}
+#: Seconds of work per timer tick (the UI stays responsive between ticks) and between previews.
+_TICK_WORK = 0.1
+_PREVIEW_EVERY = 0.5
 
 
 def _settings_from(operator, context):
@@ -26,8 +41,23 @@ def _operator_props():
     return props
 
 
+def _new_job(context, values):
+    return api.BakeJob(
+        context.scene, settings=core_settings(values), selected_only=values["selected_only"],
+        output=values["output"], attribute_name=values["attribute_name"],
+        material_hookup=values["material_hookup"], lightmap_uv=values["lightmap_uv"],
+        lightmap_shared=values["lightmap_shared"], lightmap_save=values["lightmap_save"])
+
+
+def _view3d_spaces(context):
+    screen = context.screen
+    if screen is None:
+        return []
+    return [(area, area.spaces.active) for area in screen.areas if area.type == "VIEW_3D"]
+
+
 class RADIOSITY_OT_bake(bpy.types.Operator):
-    """Bake diffuse global illumination into color attributes or lightmaps with the radiosity method"""
+    """Bake diffuse global illumination into color attributes or lightmaps with the radiosity method (Esc cancels)"""
 
     bl_idname = "radiosity.bake"
     bl_label = "Bake Radiosity"
@@ -43,44 +73,141 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             return False
         return True
 
+    # -- synchronous: scripts, background mode ------------------------------------------------
     def execute(self, context):
         values = _settings_from(self, context)
+        wm = context.window_manager
+        background = bpy.app.background
         try:
-            settings = core_settings(values)
-            wm = context.window_manager
-            workspace = context.workspace
-
-            def progress(fraction, message):
-                wm.progress_update(int(100 * fraction))
-                if workspace is not None:   # the status bar: "Radiosity 42 %: shot …, about 8 s left"
-                    workspace.status_text_set(f"Radiosity {fraction:.0%}: {message}")
-
+            job = _new_job(context, values)
             wm.progress_begin(0, 100)
+            shown = [-1.0, 0.0]   # fraction and time of the last line printed
             try:
-                report = api.bake(
-                    context.scene, settings=settings, selected_only=values["selected_only"],
-                    output=values["output"], attribute_name=values["attribute_name"],
-                    material_hookup=values["material_hookup"], lightmap_uv=values["lightmap_uv"],
-                    lightmap_shared=values["lightmap_shared"], lightmap_save=values["lightmap_save"],
-                    progress=progress)
+                while job.step(0.5 if background else 0.0):
+                    wm.progress_update(int(100 * job.fraction))
+                    now = time.perf_counter()
+                    if background and (job.fraction - shown[0] >= 0.1 or now - shown[1] >= 5.0):
+                        # Headless runs show their progress in the log, a line at a time.
+                        print(f"Radiosity {job.fraction:4.0%}: {job.message}", flush=True)
+                        shown[:] = [job.fraction, now]
+                report = job.finish()
             finally:
                 wm.progress_end()
-                if workspace is not None:
-                    workspace.status_text_set(None)
         except RadiosityError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
+        if background:
+            print(f"Radiosity done: {report.summary()}", flush=True)
+        self._finished(context, report, values)
+        return {"FINISHED"}
+
+    # -- modal: the UI -------------------------------------------------------------------------
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        self._values = _settings_from(self, context)
+        try:
+            self._job = _new_job(context, self._values)
+        except RadiosityError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        props = context.scene.radiosity
+        self._live = bool(props.live_preview)
+        self._keep = bool(props.keep_partial)
+        self._shading = {}          # space → colour type before the preview changed it
+        self._last_preview = time.perf_counter()
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(0.02, window=context.window)
+        wm.modal_handler_add(self)
+        self._status(context, "starting")
+        return {"RUNNING_MODAL"}
+
+    def _status(self, context, message):
+        if context.workspace is not None:
+            context.workspace.status_text_set(
+                f"Radiosity {self._job.fraction:.0%}: {message}    Esc: cancel"
+                + (" (keeps the partial result)" if self._keep and self._job.attributes else ""))
+
+    def _end(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+
+    def _restore_shading(self):
+        for space, color_type in self._shading.items():
+            space.shading.color_type = color_type
+        self._shading = {}
+
+    def _show_preview(self, context):
+        if not self._job.preview():
+            return
+        for area, space in _view3d_spaces(context):
+            if space.shading.type == "SOLID" and space.shading.color_type != "VERTEX":
+                self._shading.setdefault(space, space.shading.color_type)
+                space.shading.color_type = "VERTEX"
+            area.tag_redraw()
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == "ESC" and event.value == "PRESS":
+            report = job.cancel(keep_partial=self._keep)
+            self._end(context)
+            if report is None:
+                self._restore_shading()
+                self.report({"WARNING"}, "Radiosity bake cancelled; nothing was changed")
+                self._redraw(context)
+                return {"CANCELLED"}
+            self.report({"WARNING"}, report.warnings[-1])
+            self._redraw(context)
+            return {"FINISHED"}       # the kept partial result is one undo step
+        if event.type == "TIMER" and event.timer is self._timer:
+            try:
+                more = job.step(_TICK_WORK)
+            except RadiosityError as exc:
+                self._end(context)
+                self._restore_shading()
+                self.report({"ERROR"}, str(exc))
+                return {"CANCELLED"}
+            context.window_manager.progress_update(int(100 * job.fraction))
+            self._status(context, job.message)
+            now = time.perf_counter()
+            if more and self._live and now - self._last_preview >= _PREVIEW_EVERY:
+                self._show_preview(context)
+                self._last_preview = time.perf_counter()
+            if not more:
+                try:
+                    report = job.finish()
+                except RadiosityError as exc:
+                    self._end(context)
+                    self._restore_shading()
+                    self.report({"ERROR"}, str(exc))
+                    return {"CANCELLED"}
+                self._end(context)
+                self._shading = {}
+                self._finished(context, report, self._values)
+                return {"FINISHED"}    # one undo step: the whole bake
+            return {"RUNNING_MODAL"}
+        if event.type in _NAVIGATION:
+            return {"PASS_THROUGH"}
+        return {"RUNNING_MODAL"}
+
+    def _redraw(self, context):
+        for area, _ in _view3d_spaces(context):
+            area.tag_redraw()
+
+    def _finished(self, context, report, values):
         for w in report.warnings:
             self.report({"WARNING"}, w)
         self.report({"INFO"}, f"Radiosity: {len(report.objects)} object(s), {report.summary()}")
-        if context.screen is not None:
-            for area in context.screen.areas:
-                if area.type == "VIEW_3D":
-                    shading = area.spaces.active.shading
-                    if shading.type == "SOLID" and values["output"] != "LIGHTMAP":
-                        shading.color_type = "VERTEX"
-                    area.tag_redraw()
-        return {"FINISHED"}
+        for area, space in _view3d_spaces(context):
+            if space.shading.type == "SOLID" and values["output"] != "LIGHTMAP":
+                space.shading.color_type = "VERTEX"
+            area.tag_redraw()
 
 
 class RADIOSITY_OT_clear(bpy.types.Operator):
@@ -96,7 +223,28 @@ class RADIOSITY_OT_clear(bpy.types.Operator):
         return {"FINISHED"}
 
 
-classes = (RADIOSITY_OT_bake, RADIOSITY_OT_clear)
+class RADIOSITY_OT_preset(bpy.types.Operator):
+    """Set the quality settings to a preset (element size and output are kept)"""
+
+    bl_idname = "radiosity.preset"
+    bl_label = "Radiosity Quality Preset"
+    bl_options = {"REGISTER", "UNDO"}
+
+    __annotations__ = {"preset": bpy.props.EnumProperty(
+        name="Preset", items=[(k, label, desc) for k, (label, desc, _) in PRESETS.items()])}
+
+    @classmethod
+    def description(cls, context, properties):
+        label, desc, _ = PRESETS[properties.preset]
+        return f"{label}: {desc}"
+
+    def execute(self, context):
+        apply_preset(context.scene.radiosity, self.preset)
+        self.report({"INFO"}, f"Radiosity: {PRESETS[self.preset][0]} quality")
+        return {"FINISHED"}
+
+
+classes = (RADIOSITY_OT_bake, RADIOSITY_OT_clear, RADIOSITY_OT_preset)
 
 
 def register():

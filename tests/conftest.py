@@ -80,3 +80,37 @@ def blend_hash():
         h.update(repr(sorted(mat.keys())).encode())
     h.update(repr(sorted(o.name for o in bpy.data.objects)).encode())
     return h.hexdigest()
+
+
+def _idprops(idblock):
+    """The custom properties of an ID as plain data."""
+    out = {}
+    for key in idblock.keys():
+        value = idblock[key]
+        out[key] = value.to_dict() if hasattr(value, "to_dict") else (
+            list(value) if hasattr(value, "__len__") and not isinstance(value, str) else value)
+    return repr(sorted(out.items()))
+
+
+def full_state_hash():
+    """:func:`blend_hash` and more: custom property values, active and render colour
+    attributes, every image's name, size, settings and pixels, objects' material slots."""
+    h = hashlib.sha256(blend_hash().encode())
+    for mesh in sorted(bpy.data.meshes, key=lambda m: m.name):
+        attrs = mesh.color_attributes
+        h.update(f"{mesh.name}:{attrs.active_color_name}:{attrs.render_color_index}:"
+                 f"{mesh.uv_layers.active.name if mesh.uv_layers.active else ''}:"
+                 f"{_idprops(mesh)}".encode())
+    for mat in sorted(bpy.data.materials, key=lambda m: m.name):
+        h.update(_idprops(mat).encode())
+    for img in sorted(bpy.data.images, key=lambda i: i.name):
+        h.update(f"{img.name}:{tuple(img.size)}:{img.filepath}:{img.colorspace_settings.name}:"
+                 f"{img.packed_file is not None}".encode())
+        if img.has_data:
+            buf = np.zeros(img.size[0] * img.size[1] * img.channels, np.float32)
+            img.pixels.foreach_get(buf)
+            h.update(buf.tobytes())
+    for obj in sorted(bpy.data.objects, key=lambda o: o.name):
+        h.update(f"{obj.name}:{[(s.link, s.material.name if s.material else None) for s in obj.material_slots]}"
+                 f":{_idprops(obj)}".encode())
+    return h.hexdigest()

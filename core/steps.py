@@ -1,0 +1,75 @@
+"""Steps: how the engine's long computations hand control back between pieces of work.
+
+A bake is a generator of :class:`Step` s (see :func:`radiosity_baker.core.pipeline.bake_steps`):
+each ``next()`` does a bounded piece of work — a batch of shooting patches, a Gauss-Seidel
+sweep, a chunk of lightmap texels — and yields where it stands; the generator's return value is
+the result. A caller that wants the answer drives it with :func:`drive` (progress and cancel
+callables, as every long core function takes); a caller that must stay responsive (Blender's
+modal operator, driven from a timer) calls ``next()`` itself and may stop at any yield by closing
+the generator — nothing outside it has changed then.
+"""
+from dataclasses import dataclass, replace
+from typing import Callable, Generator, Optional
+
+from .errors import BakeCancelled
+
+
+@dataclass(frozen=True)
+class Step:
+    """Where a computation stands after one piece of work.
+
+    Attributes
+    ----------
+    fraction : float — done, 0..1 (never decreasing within one computation)
+    message : str — for a status bar ("shot 480 patches, unshot 3.2 % · about 4 s left")
+    unshot_fraction : float or None — during a solve: the unsigned unshot power over the power
+        that stays in the scene (what the solve stops on)
+    preview : callable() → object, or None — the current partial result, computed on call and
+        only valid until the next ``next()``; a solver yields (R, 3) receiver radiance, the
+        pipeline a :class:`radiosity_baker.core.pipeline.Preview`
+    """
+
+    fraction: float
+    message: str
+    unshot_fraction: Optional[float] = None
+    preview: Optional[Callable[[], object]] = None
+
+
+#: A computation in steps: yields Steps, returns its result.
+Steps = Generator[Step, None, object]
+
+
+def drive(steps: Steps, progress: Optional[Callable[[float, str], None]] = None,
+          should_cancel: Optional[Callable[[], bool]] = None):
+    """Run ``steps`` to its end and return its result.
+
+    ``progress(fraction, message)`` is called after every step; when ``should_cancel()`` returns
+    True the computation is closed (its ``finally`` clauses run) and :class:`BakeCancelled` raised.
+    """
+    while True:
+        try:
+            step = next(steps)
+        except StopIteration as stop:
+            return stop.value
+        if progress is not None:
+            progress(step.fraction, step.message)
+        if should_cancel is not None and should_cancel():
+            steps.close()
+            raise BakeCancelled("Bake cancelled; nothing was written")
+
+
+def scaled(steps: Steps, lo: float, hi: float, preview=None):
+    """``steps`` with fractions mapped onto [lo, hi] (and previews mapped through ``preview``,
+    a function of the inner preview callable, where given); returns the inner result."""
+    try:
+        while True:
+            try:
+                step = next(steps)
+            except StopIteration as stop:
+                return stop.value
+            inner = step.preview
+            yield replace(step, fraction=lo + (hi - lo) * step.fraction,
+                          preview=(inner if preview is None or inner is None
+                                   else preview(inner)))
+    finally:
+        steps.close()
