@@ -130,6 +130,14 @@ def bake(scene=None, **settings):
     return api.bake(scene, **settings)
 
 
+def bake_job(scene=None, **settings):
+    """A bake in steps — ``job.step()``, ``job.preview()``, ``job.cancel()``, ``job.finish()``
+    (see :class:`radiosity_baker.operators.api.BakeJob`) — for scripts that show progress or
+    stop early. Takes the same arguments as :func:`bake`."""
+    from .operators import api
+    return api.BakeJob(scene, **settings)
+
+
 def clear(scene=None):
     """Remove everything a bake added to ``scene``; returns the number of objects cleaned."""
     from .operators import api

@@ -252,6 +252,44 @@ def test_cli_fails_with_message_on_bad_file(tmp_path):
     assert not (tmp_path / "o.blend").exists()
 
 
+def test_cli_bakes_a_blend_file_end_to_end(fresh_blend, tmp_path):
+    from radiosity_baker.operators.demo import cornell_scene
+    cornell_scene(resolution=4)
+    src = tmp_path / "cornell in.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+    out = tmp_path / "baked.blend"
+    cli = os.path.join(os.path.dirname(sys.executable), "radiosity-bake")
+    run = subprocess.run([cli, str(src), "-o", str(out), "--preset", "preview",
+                          "--report", str(tmp_path / "r.json")], capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    progress = [l for l in run.stdout.splitlines() if l.startswith("radiosity:")]
+    assert 2 <= len(progress) <= 40                 # throttled progress lines
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    floor = bpy.data.objects["Floor"]
+    rgb = corner_radiance(floor)
+    assert np.isfinite(rgb).all() and rgb.mean() > 0.01
+    import json
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["unshot_fraction"] <= 0.05 and "Floor" in rep["objects"]   # the preview preset
+
+
+def test_python_expr_usage_fails_with_the_message_on_a_scene_without_lights(tmp_path):
+    # The docs' `blender -b file.blend --python-expr ...` line, run with the bpy module: the
+    # operator's error becomes an exception, and the process exits non-zero with the message.
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scenes.room(resolution=2)
+    dark = tmp_path / "dark.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(dark))
+    expr = ("import bpy, radiosity_baker; radiosity_baker.register(); "
+            f"bpy.ops.wm.open_mainfile(filepath={str(dark)!r}); "
+            "bpy.ops.radiosity.bake(); bpy.ops.wm.save_mainfile()")
+    before = dark.read_bytes()
+    run = subprocess.run([sys.executable, "-c", expr], capture_output=True, text=True, timeout=300)
+    assert run.returncode != 0 and "Nothing emits light" in run.stderr
+    assert dark.read_bytes() == before
+
+
 def test_ngons_and_mirrored_objects(fresh_blend):
     # An octagon (n-gon → triangulated in export, written back to its own corners) and a quad
     # grid mirrored by a negative scale: both lie flat under a sun of strength 2 at 0°, so every
