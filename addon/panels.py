@@ -75,7 +75,8 @@ def _draw_quality(layout, context):
         col.prop(props, name)
     if props.form_factor_method == "HEMICUBE":
         col.prop(props, "hemicube_resolution")
-    col = layout.column(heading="Subdivision")
+    layout.separator()
+    col = layout.column()
     for name in ("max_depth", "subdivision_threshold", "subdivision_floor", "element_budget"):
         col.prop(props, name)
 
@@ -86,8 +87,9 @@ def _draw_lightmap(layout, context):
     layout.use_property_decorate = False
     layout.active = props.output in ("LIGHTMAP", "BOTH")
     col = layout.column()
-    for name in ("lightmap_density", "lightmap_content", "lightmap_uv", "lightmap_shared",
-                 "lightmap_save", "lightmap_supersampling", "lightmap_samples",
+    if props.output not in ("LIGHTMAP", "BOTH"):   # else it is in the main panel
+        col.prop(props, "lightmap_density")
+    for name in ("lightmap_content", "lightmap_uv", "lightmap_shared", "lightmap_save", "lightmap_supersampling", "lightmap_samples",
                  "lightmap_padding", "lightmap_max_size"):
         col.prop(props, name)
 
@@ -103,7 +105,8 @@ def _draw_solver(layout, context):
         col.prop(props, "matrix_budget_mb")
     col.prop(props, "side_output")
     col.prop(props, "skip_degenerate")
-    col = layout.column(heading="Limits")
+    layout.separator()
+    col = layout.column()
     col.prop(props, "max_shots")
     col.prop(props, "max_seconds")
 

@@ -27,17 +27,17 @@ def setting_props():
             "fraction of the emitted energy", default=_DEFAULT.unshot_threshold * 100, min=0.001,
             max=50.0, subtype="PERCENTAGE"),
         "max_depth": IntProperty(
-            name="Subdivision Depth", description="Times an element may be split in four where "
+            name="Split Depth", description="Times an element may be split in four where "
             "the light changes fast (shadow edges, contact lines); 0 keeps a uniform mesh",
             default=_DEFAULT.max_depth, min=0, max=6),
         "subdivision_threshold": FloatProperty(
-            name="Subdivision Threshold", description="Split an element when its corners' "
+            name="Split Threshold", description="Split an element when its corners' "
             "brightness differs by more than this share of its brightest corner (and by more "
             "than the floor below)", default=_DEFAULT.subdivision_threshold * 100, min=1.0,
             max=100.0, subtype="PERCENTAGE"),
         "subdivision_floor": FloatProperty(
-            name="Subdivision Floor", description="…and by more than this share of the scene's "
-            "mean brightness, so dark corners do not over-refine",
+            name="Split Floor", description="Split only where the corners also differ by more "
+            "than this share of the scene's mean brightness, so dark corners do not over-refine",
             default=_DEFAULT.subdivision_floor * 100, min=0.0, max=100.0, subtype="PERCENTAGE"),
         "element_budget": IntProperty(
             name="Element Budget", description="Most elements subdivision may create (largest "
@@ -68,13 +68,14 @@ def setting_props():
             "receive too (bright interiors converge in far fewer shots)",
             default=_DEFAULT.overshoot),
         "matrix_budget_mb": FloatProperty(
-            name="Matrix Memory", description="Memory (MB) the full-matrix solvers may use; "
-            "Automatic picks progressive above it", default=_DEFAULT.matrix_budget_mb, min=0.0,
-            soft_max=8192.0),
+            name="Matrix Memory", description="Memory the full-matrix solvers may use, "
+            "in MB; Automatic picks progressive above it", default=_DEFAULT.matrix_budget_mb,
+            min=0.0, soft_max=8192.0, precision=0),
         "max_shots": IntProperty(name="Max Shots", description="Hard limit on patches shot",
                                  default=_DEFAULT.max_shots, min=1),
         "max_seconds": FloatProperty(name="Time Limit", description="Hard limit on the solve's "
-                                     "time in seconds", default=_DEFAULT.max_seconds, min=1.0),
+                                     "time", default=_DEFAULT.max_seconds, min=1.0,
+                                     subtype="TIME_ABSOLUTE", precision=0),
         "side_output": EnumProperty(
             name="Shown Side", description="Which side of each face the result shows",
             items=[("AUTO", "Auto", "Each face shows its normal side, or its back side where only "
@@ -99,15 +100,15 @@ def setting_props():
         "lightmap_density": FloatProperty(
             name="Texels per Metre", description="Lightmap resolution on the surfaces (an "
             "object's 'radiosity_lightmap_density' custom property overrides it)",
-            default=_DEFAULT.lightmap_density, min=0.5, soft_max=512.0),
+            default=_DEFAULT.lightmap_density, min=0.5, soft_max=512.0, precision=1),
         "lightmap_padding": IntProperty(
             name="Padding", description="Texels between lightmap charts, filled by dilation so "
             "filtering shows no seams", default=_DEFAULT.lightmap_padding, min=1, max=64),
         "lightmap_supersampling": IntProperty(
-            name="Samples per Texel", description="Sample points jittered over each texel "
+            name="Texel Samples", description="Sample points jittered over each texel "
             "(anti-aliased shadow edges)", default=_DEFAULT.lightmap_supersampling, min=1, max=64),
         "lightmap_samples": IntProperty(
-            name="Shadow Rays per Texel", description="Shadow rays per texel and light with a "
+            name="Shadow Rays", description="Shadow rays per texel and light with a "
             "size (smooth penumbrae)", default=_DEFAULT.lightmap_samples, min=1, max=4096),
         "lightmap_max_size": IntProperty(
             name="Max Size", description="Largest lightmap side in texels",

@@ -77,8 +77,11 @@ class BakeReport:
         return self.rays / t if t > 0 else 0.0
 
     def summary(self) -> str:
-        return (f"{self.total_seconds:.2f} s, {self.patches} patches, {self.elements} elements, "
-                f"{self.shots} shots, {self.rays / 1e6:.1f} M rays "
+        steps = (f"{self.shots} shots" if self.solver == "PROGRESSIVE"
+                 else f"{self.iterations} {self.solver.replace('_', '-').title()} sweeps")
+        # Patches and elements per side (each face has a front and a back).
+        return (f"{self.total_seconds:.2f} s, {self.patches // 2} patches, "
+                f"{self.elements // 2} elements, {steps}, {self.rays / 1e6:.1f} M rays "
                 f"({self.rays_per_second / 1e6:.2f} M rays/s), {self.solver.lower()} solver, "
                 f"unshot {self.unshot_fraction:.2%}, error ≤ {self.error_estimate:.2%}")
 
@@ -567,7 +570,7 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
         warnings.append(f"{sol.energy.discretization / sol.energy.emitted:.0%} of the emitted light "
                         "fell between receivers (a bright spot on coarse elements, usually next to "
                         "a lamp) and is missing from the result: use a smaller Element Size or a "
-                        "greater Subdivision Depth")
+                        "greater Split Depth")
     if sol.unshot_fraction > settings.unshot_threshold:
         warnings.append(f"Stopped at the shot/time limit with {sol.unshot_fraction:.1%} of the power "
                         f"unshot (target {settings.unshot_threshold:.1%})")
