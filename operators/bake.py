@@ -196,6 +196,15 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             return {"PASS_THROUGH"}
         return {"RUNNING_MODAL"}
 
+    def cancel(self, context):
+        # Blender stops the modal bake itself (a file is loaded, the window closes): drop the
+        # job, putting back what the preview wrote where that data still exists.
+        try:
+            self._job.cancel()
+        except ReferenceError:      # the scene's data is already gone
+            pass
+        self._end(context)
+
     def _redraw(self, context):
         for area, _ in _view3d_spaces(context):
             area.tag_redraw()

@@ -131,8 +131,8 @@ def test_partial_results_converge_monotonically_in_unshot_energy(fresh_blend, ov
 def _modal_operator(context, keep=False, live=True):
     op = types.SimpleNamespace(reports=[])
     op.report = lambda kind, text: op.reports.append((set(kind), text))
-    for name in ("modal", "_end", "_status", "_restore_shading", "_show_preview", "_redraw",
-                 "_finished"):
+    for name in ("modal", "cancel", "_end", "_status", "_restore_shading", "_show_preview",
+                 "_redraw", "_finished"):
         setattr(op, name, types.MethodType(getattr(RADIOSITY_OT_bake, name), op))
     props = context.scene.radiosity
     from radiosity_baker.addon.properties import setting_props
@@ -211,6 +211,21 @@ def test_modal_esc_keeping_the_partial_result_is_a_finished_operation(fresh_blen
     assert op.modal(context, _event(op, "ESC")) == {"FINISHED"}    # one undo step
     assert "Radiosity" in bpy.data.objects["Floor"].data.color_attributes
     assert "partial" in op.reports[-1][1]
+
+
+def test_modal_bake_stopped_by_blender_puts_the_scene_back(fresh_blend):
+    # Blender calls the operator's cancel() when it ends a modal operator itself (a file is
+    # loaded, the window closes).
+    context = bpy.context
+    _cornell_with_user_data()
+    before = full_state_hash()
+    op = _modal_operator(context)
+    while op._job.unshot_fraction is None:
+        op.modal(context, _event(op, "TIMER"))
+    op._job.preview()
+    assert full_state_hash() != before
+    op.cancel(context)
+    assert full_state_hash() == before and op._timer is None and op._job.state == "CANCELLED"
 
 
 def test_operator_in_background_bakes_synchronously_printing_progress(fresh_blend, capfd):
