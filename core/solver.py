@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-from .steps import Step, drive
+from .steps import Step, drive, in_background
 from .hemicube import hemicube_cells, local_frames
 from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons,
                          stratified_unit_square, sub_templates)
@@ -1004,6 +1004,7 @@ def _progressive(ctx, settings, tol):
         return np.maximum(L + np.where(gathered[:, None], ctx.albedo * amb[None, :], 0.0), 0.0)
 
     t_start = time.perf_counter()
+    frac, message = 0.0, "shooting"
     while total0 > 0:
         left = float(size.sum())
         if left <= settings.unshot_threshold * (total0 - escaped):
@@ -1028,8 +1029,10 @@ def _progressive(ctx, settings, tol):
         elems = [patch_order[patch_start[p]:patch_start[p + 1]] for p in chosen]
         for e, x in zip(elems, extra):
             corner_unshot[e] += x * valid[e]
-        got = rows.get([int(p) for p in chosen])
-        incident = _incident(got, corner_unshot, w, reachable, ev, R)
+        got = yield from in_background(rows.get, [int(p) for p in chosen], fraction=frac,
+                                       message=message)
+        incident = yield from in_background(_incident, got, corner_unshot, w, reachable, ev, R,
+                                            fraction=frac, message=message)
         shot_each = (power[chosen] + h.patch_area[chosen, None] * extra) @ LUMINANCE
         shot_total[chosen] += shot_each
         shot = float(shot_each.sum())
@@ -1068,8 +1071,8 @@ def _progressive(ctx, settings, tol):
         now = float(size.sum())
         kept = max(total0 - escaped, 1e-300)
         frac = _progress_fraction(now, kept, settings.unshot_threshold)
-        yield Step(frac, f"shot {shots} patches, unshot {min(now / kept, 1.0):.2%}"
-                   + _eta(t_start, frac), unshot_fraction=now / kept, preview=preview)
+        message = f"shot {shots} patches, unshot {min(now / kept, 1.0):.2%}" + _eta(t_start, frac)
+        yield Step(frac, message, unshot_fraction=now / kept, preview=preview)
     receives = _receiving(h, gathered)
     unshot_abs = np.einsum("e,ek,ekc->c", h.element_area, w, np.abs(corner_unshot))
     return ctx.finish(L, gathered, power[receives].sum(axis=0), power.sum(axis=0), unshot_abs,
@@ -1099,7 +1102,8 @@ def _gathering(ctx, settings, jacobi):
             np.add.at(flat, idx[m] * R + ev[elem[m], k], coef[m, k])
 
     for a in range(0, len(patches), batch):
-        got = rows.full_rows(patches[a:a + batch])
+        got = yield from in_background(rows.full_rows, patches[a:a + batch],
+                                       fraction=0.5 * a / len(patches), message="form factors")
         add(*_entries(got, w, None, ev))
         near = [g for g in got if len(g[3])]
         if near:
@@ -1236,7 +1240,8 @@ def gather_steps(h, radiance, receivers, direct_irradiance, caster, settings, am
                                          minlength=h.n_patches) > 0)
     try:
         for a in range(0, len(patches), batch):
-            got = rows.gather_rows(patches[a:a + batch], receivers)
+            got = yield from in_background(rows.gather_rows, patches[a:a + batch], receivers,
+                                           fraction=a / len(patches), message="gathering")
             incident += _incident(got, corner, w, reachable, ev, R)
             done = min(a + batch, len(patches))
             yield Step(done / len(patches), f"gathered from {done} of {len(patches)} patches")

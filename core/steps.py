@@ -8,6 +8,7 @@ callables, as every long core function takes); a caller that must stay responsiv
 modal operator, driven from a timer) calls ``next()`` itself and may stop at any yield by closing
 the generator — nothing outside it has changed then.
 """
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Callable, Generator, Optional
 
@@ -73,3 +74,26 @@ def scaled(steps: Steps, lo: float, hi: float, preview=None):
                                    else preview(inner)))
     finally:
         steps.close()
+
+
+#: Seconds between the steps :func:`in_background` yields while its work runs.
+POLL_SECONDS = 0.05
+
+
+def in_background(fn, *args, fraction=0.0, message=""):
+    """Steps that run ``fn(*args)`` on a worker thread and return its result, yielding
+    ``Step(fraction, message)`` every :data:`POLL_SECONDS` while it runs.
+
+    For a piece of work that cannot be split without changing the answer (a batch of
+    form-factor rows, whose random numbers depend on the batch): it runs exactly as it would in
+    line — numpy and Embree release the GIL — while the caller gets control back to stay
+    responsive. Closing the generator waits for the work to end (it uses the caller's Embree
+    scene), then stops.
+    """
+    with ThreadPoolExecutor(1, thread_name_prefix="radiosity") as pool:
+        future = pool.submit(fn, *args)
+        while True:
+            try:
+                return future.result(timeout=POLL_SECONDS)
+            except TimeoutError:   # concurrent.futures.TimeoutError since Python 3.11
+                yield Step(fraction, message)
