@@ -700,8 +700,60 @@ def panels(scene, out):
               f"({SIDEBAR_W // S} px): {text!r}")
 
 
+def scene_progressive(args, out, marks=(1.0, 0.2, 0.05)):
+    """progressive.png: what the live preview shows as the Cornell box converges — the
+    partial result when the unshot fraction first falls below each of ``marks``, and the
+    final bake — all at one exposure (the final result's)."""
+    from radiosity_baker.operators import adapter, api
+    objects = demo.cornell_scene()
+    scene = bpy.context.scene
+    bake(scene, "progressive (for the exposure)")
+    exposure = auto_exposure(scene, baked_luminance([o for o in objects if o.name != "Light"]),
+                             95, 0.85)
+    radiosity_baker.clear(scene)
+    scene.view_settings.exposure = exposure
+    res = max(160, args.resolution // 2)
+    job = api.BakeJob(scene, solver="PROGRESSIVE")
+    frames, hooked, t = [], False, time.perf_counter()
+    pending = list(marks)
+
+    def frame(label):
+        path = os.path.join(out, f"_progressive_{len(frames)}.png")
+        demo.render_png(scene, path, resolution=res, samples=args.samples)
+        frames.append((path, label))
+
+    while job.step():
+        u = job.unshot_fraction
+        if pending and u is not None and u <= pending[0]:
+            while pending and u <= pending[0]:
+                pending.pop(0)
+            job.preview()
+            if not hooked:
+                adapter.hook_materials([o for o in objects], "Radiosity")
+                hooked = True
+            shots = job.message.split(",")[0].split()[1]      # "shot 104 patches, …"
+            frame(f"{shots} shots, {u:.0%} unshot")
+    report = job.finish()
+    frame(f"final: {report.shots} shots, {report.unshot_fraction:.0%}")
+    print(f"docs_pictures: progressive: {len(frames)} frames in {time.perf_counter() - t:.1f} s")
+    images = [Image.open(p).convert("RGB") for p, _ in frames]
+    w, h = images[0].size
+    pad, text_h = 8, 28
+    sheet = Image.new("RGB", (len(images) * (w + pad) + pad, h + text_h + 2 * pad), (40, 40, 40))
+    draw = ImageDraw.Draw(sheet)
+    font = _font(13)
+    for k, (img, (_, label)) in enumerate(zip(images, frames)):
+        x = pad + k * (w + pad)
+        sheet.paste(img, (x, pad))
+        draw.text((x + 4, pad + h + 6), label, fill=(230, 230, 230), font=font)
+    sheet.save(os.path.join(out, "progressive.png"))
+    for p, _ in frames:
+        os.remove(p)
+    print("docs_pictures: progressive.png")
+
+
 SCENES = {"shadow": scene_shadow_room, "lightmap": scene_lightmap_room,
-          "bright": scene_bright_room}
+          "bright": scene_bright_room, "progressive": scene_progressive}
 
 
 def main(argv=None):
