@@ -77,12 +77,12 @@ class BakeReport:
         return self.rays / t if t > 0 else 0.0
 
     def summary(self) -> str:
-        steps = (f"{self.shots} shots" if self.solver == "PROGRESSIVE"
+        steps = (f"{self.shots} progressive shots" if self.solver == "PROGRESSIVE"
                  else f"{self.iterations} {self.solver.replace('_', '-').title()} sweeps")
         # Patches and elements per side (each face has a front and a back).
         return (f"{self.total_seconds:.2f} s, {self.patches // 2} patches, "
                 f"{self.elements // 2} elements, {steps}, {self.rays / 1e6:.1f} M rays "
-                f"({self.rays_per_second / 1e6:.2f} M rays/s), {self.solver.lower()} solver, "
+                f"({self.rays_per_second / 1e6:.2f} M rays/s), "
                 f"unshot {self.unshot_fraction:.2%}, error ≤ {self.error_estimate:.2%}")
 
 
