@@ -55,7 +55,9 @@ def _draw_report(layout, props):
                        f"unshot {rep['unshot_fraction']:.2%}")
         col.label(text=f"Error estimate ≤ {rep.get('error_estimate', 0.0):.2%}")
     else:
-        col.label(text=f"Last bake: partial, unshot {rep['unshot_fraction']:.1%}", icon="INFO")
+        left = rep["unshot_fraction"]
+        col.label(text="Last bake: cancelled, partial result kept" + (
+            f" (unshot {left:.1%})" if left < 1.0 else ""), icon="INFO")
     if rep.get("lightmaps"):
         col.label(text=f"{len(rep['lightmaps'])} lightmap(s), {rep.get('lightmap_texels', 0)} "
                        f"texels, {rep['seconds'].get('lightmap', 0.0):.2f} s", icon="IMAGE_DATA")

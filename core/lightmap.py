@@ -609,7 +609,6 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
     t0 = time.perf_counter()
     scene, h = result.scene, result.hierarchy
     tris, _ = h.grid.triangles()
-    caster = RayCaster(tris, settings.threads)
     tri_n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     tri_n /= np.maximum(np.linalg.norm(tri_n, axis=1, keepdims=True), 1e-300)
     offset = tol.ray_offset * h.diagonal
@@ -634,6 +633,7 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
         total += len(texel_sets[-1][1].x)
     done = 0
     out = []
+    caster = RayCaster(tris, settings.threads)
     try:
         yield Step(0.0, "lightmap: gathering the indirect light")
         L_ind = yield from scaled(indirect_radiance_steps(result, caster, settings, tol), 0.0, 0.1)

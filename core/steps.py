@@ -8,7 +8,7 @@ callables, as every long core function takes); a caller that must stay responsiv
 modal operator, driven from a timer) calls ``next()`` itself and may stop at any yield by closing
 the generator — nothing outside it has changed then.
 """
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, replace
 from typing import Callable, Generator, Optional
 
@@ -44,19 +44,20 @@ def drive(steps: Steps, progress: Optional[Callable[[float, str], None]] = None,
           should_cancel: Optional[Callable[[], bool]] = None):
     """Run ``steps`` to its end and return its result.
 
-    ``progress(fraction, message)`` is called after every step; when ``should_cancel()`` returns
-    True the computation is closed (its ``finally`` clauses run) and :class:`BakeCancelled` raised.
+    ``progress(fraction, message)`` is called after every step; ``should_cancel()`` before
+    every step: when it returns True the computation is closed (its ``finally`` clauses run) and
+    :class:`BakeCancelled` raised.
     """
     while True:
-        try:
-            step = next(steps)
-        except StopIteration as stop:
-            return stop.value
-        if progress is not None:
-            progress(step.fraction, step.message)
         if should_cancel is not None and should_cancel():
             steps.close()
             raise BakeCancelled("Bake cancelled; nothing was written")
+        try:
+            step = next(steps)
+        except StopIteration as stop:
+            return stop.value       # finished: a cancel now would throw the result away
+        if progress is not None:
+            progress(step.fraction, step.message)
 
 
 def scaled(steps: Steps, lo: float, hi: float, preview=None):
@@ -92,8 +93,6 @@ def in_background(fn, *args, fraction=0.0, message=""):
     """
     with ThreadPoolExecutor(1, thread_name_prefix="radiosity") as pool:
         future = pool.submit(fn, *args)
-        while True:
-            try:
-                return future.result(timeout=POLL_SECONDS)
-            except TimeoutError:   # concurrent.futures.TimeoutError since Python 3.11
-                yield Step(fraction, message)
+        while not wait([future], timeout=POLL_SECONDS).done:
+            yield Step(fraction, message)
+        return future.result()

@@ -528,11 +528,21 @@ def attribute_snapshot(export, attribute_name):
                 attr.data.foreach_get("color", values)
             data = (attr.domain, attr.data_type, values)
         tag = mesh.get(TAG)
+        render = attrs.render_color_index
         snap[mesh.name] = dict(mesh=mesh, data=data,
                                tag=None if tag is None else tag.to_dict(),
-                               active=attrs.active_color_name,
-                               render=attrs.render_color_index)
+                               active=attrs.active_color_name or "",
+                               default=attrs.default_color_name or "",
+                               render=attrs[render].name if 0 <= render < len(attrs) else "")
     return snap
+
+
+def other_attribute_named(export, attribute_name):
+    """Whether a target mesh has a non-colour attribute called ``attribute_name`` (which
+    :func:`write_attributes` would leave alone and shadow with 'name.001')."""
+    return any(attribute_name in obj.data.attributes
+               and attribute_name not in obj.data.color_attributes
+               for _, obj in export.targets)
 
 
 def restore_attributes(snapshot, attribute_name):
@@ -552,10 +562,13 @@ def restore_attributes(snapshot, attribute_name):
                     attrs.remove(attr)
                 attr = attrs.new(attribute_name, data_type, domain)
             attr.data.foreach_set("color", values)
-        if item["active"] and item["active"] in attrs:
-            attrs.active_color = attrs[item["active"]]
-        if 0 <= item["render"] < len(attrs):
-            attrs.render_color_index = item["render"]
+        # By name, unconditionally: Blender 5 keeps a removed attribute's name as the active
+        # one, and a re-created attribute moves to the end of the list.
+        attrs.active_color_name = item["active"]
+        attrs.default_color_name = item["default"]
+        names = [a.name for a in attrs]
+        if item["render"] in names:
+            attrs.render_color_index = names.index(item["render"])
         if item["tag"] is None:
             if TAG in mesh:
                 del mesh[TAG]
@@ -710,10 +723,12 @@ def clear(scene):
         attrs = mesh.color_attributes
         if name and name in attrs:
             attrs.remove(attrs[name])
+        # By name, and to nothing where there was nothing: Blender 5 keeps a removed
+        # attribute's name as the active one.
         prev = tag.get("previous_active", "")
-        if prev and prev in attrs:
-            attrs.active_color = attrs[prev]
+        attrs.active_color_name = prev if prev in attrs else ""
         prev_render = tag.get("previous_render", "")
+        attrs.default_color_name = prev_render if prev_render in attrs else ""
         if prev_render and prev_render in attrs:
             attrs.render_color_index = [a.name for a in attrs].index(prev_render)
         added = tag.get("added_material")

@@ -155,7 +155,7 @@ class BakeJob:
                 except StopIteration as stop:
                     self._output = stop.value
                     self.result = stop.value[0]
-                    self.state, self.fraction, self._partial = "SOLVED", 1.0, None
+                    self.state, self.fraction = "SOLVED", 1.0
                     return False
                 self.fraction, self.message = step.fraction, step.message
                 if step.unshot_fraction is not None:
@@ -164,16 +164,20 @@ class BakeJob:
                     self._partial = step.preview
                 if self.progress is not None:
                     self.progress(step.fraction, step.message)
+                    if self.state != "RUNNING":      # the callback cancelled the job
+                        return False
                 if time.perf_counter() >= t_end:
                     return True
         except BaseException:
             self.state = "FAILED"
+            self._partial = None
             self._restore()
             raise
 
     def partial(self):
         """The latest partial result (a core :class:`Preview`: corner radiance and unshot
-        fraction), or None before the solve's first step and after it."""
+        fraction; during the form-factor half of a Gauss-Seidel solve, the emitters and the
+        direct light only), or None before the first and after the job ended."""
         return self._partial() if self._partial is not None else None
 
     # -- live preview -------------------------------------------------------------------------
@@ -181,10 +185,14 @@ class BakeJob:
         """Write the latest partial result into the preview colour attribute (the output
         attribute, or 'Radiosity Preview' for other outputs) and make it the active one.
         Returns False when there is nothing to show or the name belongs to the user."""
+        if self.state != "RUNNING":
+            return False
         partial = self.partial()
         if partial is None:
             return False
         name = self.preview_attribute
+        if adapter.other_attribute_named(self.export, name):
+            return False          # ours, but no longer a colour attribute: not touched
         if self._snapshot is None:
             if not self.attributes:
                 try:
@@ -208,10 +216,12 @@ class BakeJob:
         result written, or None."""
         if self.state in ("FINISHED", "CANCELLED"):
             return None
-        partial = self.partial() if keep_partial and self.attributes else None
+        keep = keep_partial and self.attributes and self.state == "RUNNING"
+        partial = self.partial() if keep else None
         self._steps.close()
         self._restore()
         self.state = "CANCELLED"
+        self._partial = None
         if partial is None:
             return None
         name = self.options["attribute_name"]
@@ -240,7 +250,7 @@ class BakeJob:
         self._restore()
         result, targets, maps, notes = self._output
         self.report = _write(self, result, targets, maps, list(notes))
-        self.state = "FINISHED"
+        self.state, self._partial = "FINISHED", None
         self._store_report()
         return self.report
 

@@ -16,6 +16,8 @@ _NAVIGATION = {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE", "WHEELINMOUSE", 
                "MOUSESMARTZOOM", "NDOF_MOTION", "NUMPAD_0", "NUMPAD_1", "NUMPAD_2", "NUMPAD_3",
                "NUMPAD_4", "NUMPAD_5", "NUMPAD_6", "NUMPAD_7", "NUMPAD_8", "NUMPAD_9",
                "NUMPAD_PERIOD", "NUMPAD_PLUS", "NUMPAD_MINUS", "NUMPAD_SLASH", "TIMER_REPORT"}
+#: Whether a modal bake runs (one at a time: a second one would snapshot the first's preview).
+_running = False
 #: Seconds of work per timer tick (the UI stays responsive between ticks) and between previews.
 _TICK_WORK = 0.1
 _PREVIEW_EVERY = 0.5
@@ -71,6 +73,9 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         if context.mode != "OBJECT":
             cls.poll_message_set("Switch to Object Mode to bake")
             return False
+        if _running:
+            cls.poll_message_set("A radiosity bake is running (Esc in its window cancels it)")
+            return False
         return True
 
     # -- synchronous: scripts, background mode ------------------------------------------------
@@ -103,6 +108,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
 
     # -- modal: the UI -------------------------------------------------------------------------
     def invoke(self, context, event):
+        global _running
         if bpy.app.background or context.window is None:
             return self.execute(context)
         self._values = _settings_from(self, context)
@@ -120,6 +126,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         wm.progress_begin(0, 100)
         self._timer = wm.event_timer_add(0.02, window=context.window)
         wm.modal_handler_add(self)
+        _running = True
         self._status(context, "starting")
         return {"RUNNING_MODAL"}
 
@@ -130,17 +137,22 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
                 + (" (keeps the partial result)" if self._keep and self._job.attributes else ""))
 
     def _end(self, context):
+        global _running
+        _running = False
         wm = context.window_manager
         if self._timer is not None:
             wm.event_timer_remove(self._timer)
             self._timer = None
-        wm.progress_end()
+            wm.progress_end()
         if context.workspace is not None:
             context.workspace.status_text_set(None)
 
     def _restore_shading(self):
         for space, color_type in self._shading.items():
-            space.shading.color_type = color_type
+            try:
+                space.shading.color_type = color_type
+            except ReferenceError:      # the view was closed meanwhile
+                pass
         self._shading = {}
 
     def _show_preview(self, context):
@@ -152,48 +164,55 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
                 space.shading.color_type = "VERTEX"
             area.tag_redraw()
 
+    def _fail(self, context, exc):
+        """Any error mid-bake: drop the job (its preview is put back), end, report."""
+        try:
+            self._job.cancel()
+        except Exception:       # the scene's data may be gone; nothing more to put back
+            pass
+        self._end(context)
+        self._restore_shading()
+        self._redraw(context)
+        text = str(exc) if isinstance(exc, RadiosityError) else f"{type(exc).__name__}: {exc}"
+        self.report({"ERROR"}, text)
+        return {"CANCELLED"}
+
     def modal(self, context, event):
         job = self._job
-        if event.type == "ESC" and event.value == "PRESS":
-            report = job.cancel(keep_partial=self._keep)
-            self._end(context)
-            if report is None:
-                self._restore_shading()
-                self.report({"WARNING"}, "Radiosity bake cancelled; nothing was changed")
+        try:
+            if event.type == "ESC" and event.value == "PRESS":
+                report = job.cancel(keep_partial=self._keep)
+                self._end(context)
                 self._redraw(context)
-                return {"CANCELLED"}
-            self.report({"WARNING"}, report.warnings[-1])
-            self._redraw(context)
-            return {"FINISHED"}       # the kept partial result is one undo step
-        if event.type == "TIMER" and event.timer is self._timer:
-            try:
-                more = job.step(_TICK_WORK)
-            except RadiosityError as exc:
-                self._end(context)
-                self._restore_shading()
-                self.report({"ERROR"}, str(exc))
-                return {"CANCELLED"}
-            context.window_manager.progress_update(int(100 * job.fraction))
-            self._status(context, job.message)
-            now = time.perf_counter()
-            if more and self._live and now - self._last_preview >= _PREVIEW_EVERY:
-                self._show_preview(context)
-                self._last_preview = time.perf_counter()
-            if not more:
-                try:
-                    report = job.finish()
-                except RadiosityError as exc:
-                    self._end(context)
+                if report is None:
                     self._restore_shading()
-                    self.report({"ERROR"}, str(exc))
+                    self.report({"WARNING"}, "Radiosity bake cancelled; nothing was changed")
                     return {"CANCELLED"}
+                self._shading = {}             # the views show the kept attribute
+                self.report({"WARNING"}, report.warnings[-1])
+                return {"FINISHED"}       # the kept partial result is one undo step
+            if event.type == "TIMER":
+                # Any TIMER event of this window drives the bake: ours, every 0.02 s.
+                more = job.step(_TICK_WORK)
+                context.window_manager.progress_update(int(100 * job.fraction))
+                self._status(context, job.message)
+                now = time.perf_counter()
+                if more and self._live and now - self._last_preview >= _PREVIEW_EVERY:
+                    self._show_preview(context)
+                    self._last_preview = time.perf_counter()
+                if more:
+                    return {"RUNNING_MODAL"}
+                report = job.finish()
                 self._end(context)
+                if self._values["output"] == "LIGHTMAP":
+                    self._restore_shading()     # the preview attribute is gone
                 self._shading = {}
                 self._finished(context, report, self._values)
                 return {"FINISHED"}    # one undo step: the whole bake
-            return {"RUNNING_MODAL"}
-        if event.type in _NAVIGATION:
-            return {"PASS_THROUGH"}
+        except Exception as exc:       # never leave a half-ended modal bake behind
+            return self._fail(context, exc)
+        if event.type in _NAVIGATION or event.type.startswith(("TIMER", "NDOF_")):
+            return {"PASS_THROUGH"}    # looking around; other handlers' timers (smooth view)
         return {"RUNNING_MODAL"}
 
     def cancel(self, context):
@@ -204,6 +223,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         except ReferenceError:      # the scene's data is already gone
             pass
         self._end(context)
+        self._restore_shading()
 
     def _redraw(self, context):
         for area, _ in _view3d_spaces(context):

@@ -98,7 +98,9 @@ def full_state_hash():
     h = hashlib.sha256(blend_hash().encode())
     for mesh in sorted(bpy.data.meshes, key=lambda m: m.name):
         attrs = mesh.color_attributes
-        h.update(f"{mesh.name}:{attrs.active_color_name}:{attrs.render_color_index}:"
+        render = attrs.render_color_index
+        render = attrs[render].name if 0 <= render < len(attrs) else None
+        h.update(f"{mesh.name}:{attrs.active_color_name}:{attrs.default_color_name}:{render}:"
                  f"{mesh.uv_layers.active.name if mesh.uv_layers.active else ''}:"
                  f"{_idprops(mesh)}".encode())
     for mat in sorted(bpy.data.materials, key=lambda m: m.name):

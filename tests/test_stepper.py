@@ -145,7 +145,8 @@ def _modal_operator(context, keep=False, live=True):
 
 
 def _event(op, kind):
-    return types.SimpleNamespace(type=kind, value="PRESS", timer=op._timer)
+    # Only what bpy.types.Event has (it has no 'timer').
+    return types.SimpleNamespace(type=kind, value="PRESS")
 
 
 def _solid_views(context):
@@ -172,6 +173,7 @@ def test_modal_bake_previews_live_and_esc_leaves_the_scene_as_before(fresh_blend
             shown |= all(v.shading.color_type == "VERTEX" for v in views)
         assert shown and full_state_hash() != before
         assert op.modal(context, _event(op, "MIDDLEMOUSE")) == {"PASS_THROUGH"}   # navigation
+        assert op.modal(context, _event(op, "TIMER1")) == {"PASS_THROUGH"}        # smooth view
         assert op.modal(context, _event(op, "X")) == {"RUNNING_MODAL"}            # edits wait
         assert op.modal(context, _event(op, "ESC")) == {"CANCELLED"}
     finally:
@@ -235,6 +237,81 @@ def test_operator_in_background_bakes_synchronously_printing_progress(fresh_blen
     lines = [l for l in out.splitlines() if l.startswith("Radiosity")]
     assert len(lines) >= 2 and lines[-1].startswith("Radiosity done:")
     assert "Radiosity" in bpy.data.objects["Floor"].data.color_attributes
+
+
+def test_cancel_of_a_first_bake_leaves_no_attribute_names_behind(fresh_blend):
+    # Meshes without colour attributes before the bake: Blender 5 keeps a removed attribute's
+    # name as the active one unless it is put back by name.
+    cornell_scene(resolution=4)
+    before = full_state_hash()
+    for output in ("ATTRIBUTE", "LIGHTMAP"):
+        job = api.BakeJob(None, output=output, lightmap_density=64, **FAST)
+        while (job.unshot_fraction is None or not job.preview()) and job.step():
+            pass
+        assert "Radiosity" in bpy.data.objects["Floor"].data.color_attributes or output != "ATTRIBUTE"
+        job.cancel()
+        assert full_state_hash() == before, output
+        attrs = bpy.data.objects["Floor"].data.color_attributes
+        assert not attrs.active_color_name and not attrs.default_color_name
+
+
+def test_a_first_bake_then_clear_leaves_no_attribute_names_behind(fresh_blend):
+    import radiosity_baker
+    cornell_scene(resolution=4)
+    before = full_state_hash()
+    radiosity_baker.bake(**FAST)
+    radiosity_baker.clear()
+    assert full_state_hash() == before
+
+
+def test_preview_leaves_a_non_colour_attribute_of_that_name_alone(fresh_blend):
+    import radiosity_baker
+    cornell_scene(resolution=4)
+    radiosity_baker.bake(**FAST)
+    floor = bpy.data.objects["Floor"].data
+    floor.color_attributes.remove(floor.color_attributes["Radiosity"])
+    floor.attributes.new("Radiosity", "FLOAT", "FACE")      # ours by the tag, now a float
+    before = full_state_hash()
+    job = api.BakeJob(None, **FAST)
+    while job.unshot_fraction is None and job.step():
+        pass
+    assert not job.preview()
+    job.cancel()
+    assert full_state_hash() == before
+
+
+def test_job_states(fresh_blend):
+    cornell_scene(resolution=4)
+    job = api.BakeJob(None, **FAST)
+    while job.unshot_fraction is None and job.step():
+        pass
+    job.cancel()
+    assert not job.preview() and job.partial() is None      # nothing after a cancel
+    assert job.cancel(keep_partial=True) is None
+    with pytest.raises(RuntimeError, match="cancelled"):
+        job.finish()
+    # A progress callback may cancel the job: step() then stops cleanly.
+    holder = {}
+
+    def progress(fraction, message):
+        if fraction > 0.1:
+            holder["job"].cancel()
+
+    holder["job"] = job = api.BakeJob(None, progress=progress, **FAST)
+    while job.step():
+        pass
+    assert job.state == "CANCELLED"
+
+
+def test_one_modal_bake_at_a_time(fresh_blend):
+    import radiosity_baker.operators.bake as bake_ops
+    cornell_scene(resolution=4)
+    assert bpy.ops.radiosity.bake.poll()
+    bake_ops._running = True
+    try:
+        assert not bpy.ops.radiosity.bake.poll()
+    finally:
+        bake_ops._running = False
 
 
 # -- presets ----------------------------------------------------------------------------------

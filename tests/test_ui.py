@@ -230,7 +230,7 @@ def test_partial_and_lightmap_reports(fresh_blend, cornell_report):
                    warnings=["Cancelled at 40% with 25.0% of the power unshot: the partial "
                              "result was kept"])
     lines = [label.text for label in _report_box(draw_all(fresh_blend, report=json.dumps(partial))).walk(Label)]
-    assert lines[0] == "Last bake: partial, unshot 25.0%" and len(lines) == 2
+    assert lines[0] == "Last bake: cancelled, partial result kept (unshot 25.0%)" and len(lines) == 2
     lm = dict(rep, lightmaps=["Floor_LM", "Walls_LM"], lightmap_texels=12345,
               seconds=dict(rep["seconds"], lightmap=1.5))
     lines = [label.text for label in _report_box(draw_all(fresh_blend, report=json.dumps(lm))).walk(Label)]
