@@ -10,7 +10,6 @@ import argparse
 import dataclasses
 import json
 import sys
-import time
 
 from .core.settings import BakeSettings
 
@@ -76,6 +75,7 @@ def main(argv=None):
     import radiosity_baker
     from radiosity_baker.core.errors import RadiosityError
     from radiosity_baker.operators import demo
+    from radiosity_baker.operators.api import progress_lines
 
     settings = {f.name: getattr(args, f.name) for f in dataclasses.fields(BakeSettings)
                 if getattr(args, f.name) is not None}
@@ -93,14 +93,7 @@ def main(argv=None):
             # OpenEXR lightmaps go to 'lightmaps/' beside the .blend written.
             bpy.ops.wm.save_as_mainfile(filepath=str(args.output))
 
-        shown = [-1.0, 0.0]
-
-        def progress(fraction, message):
-            # A line per 5 % or per 5 seconds, whichever comes first.
-            now = time.perf_counter()
-            if fraction - shown[0] >= 0.05 or now - shown[1] >= 5.0 or fraction >= 1.0:
-                print(f"radiosity: {fraction:6.1%} {message}", flush=True)
-                shown[:] = [fraction, now]
+        progress = progress_lines("radiosity: {fraction:6.1%} {message}", every=0.05)
 
         report = radiosity_baker.bake(
             bpy.context.scene, progress=progress, selected_only=args.selected_only,

@@ -81,6 +81,22 @@ def interpolate_time(points, error):
     return None
 
 
+def reference(objects, spp, cache=None):
+    """The Cycles reference of the Cornell box ``objects``: (corner radiance of seed 11, of seed
+    12, seconds), from the .npz ``cache`` when it exists (and stored there when given)."""
+    if cache and os.path.exists(cache):
+        data = np.load(cache)
+        return data["a"], data["b"], float(data["seconds"])
+    print(f"reference: Cycles {spp} spp × 2 seeds ...", flush=True)
+    t = time.perf_counter()
+    ref_a = stack(cycles_oracle.bake_corner_radiance(objects, spp, seed=11), objects)
+    ref_b = stack(cycles_oracle.bake_corner_radiance(objects, spp, seed=12), objects)
+    seconds = time.perf_counter() - t
+    if cache:
+        np.savez(cache, a=ref_a, b=ref_b, seconds=seconds)
+    return ref_a, ref_b, seconds
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--ref-spp", type=int, default=512)
@@ -90,18 +106,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     radiosity_baker.register()
-    objects = scene()
-    if args.ref_cache and os.path.exists(args.ref_cache):
-        data = np.load(args.ref_cache)
-        ref_a, ref_b, ref_seconds = data["a"], data["b"], float(data["seconds"])
-    else:
-        print(f"reference: Cycles {args.ref_spp} spp × 2 seeds ...", flush=True)
-        t = time.perf_counter()
-        ref_a = stack(cycles_oracle.bake_corner_radiance(objects, args.ref_spp, seed=11), objects)
-        ref_b = stack(cycles_oracle.bake_corner_radiance(objects, args.ref_spp, seed=12), objects)
-        ref_seconds = time.perf_counter() - t
-        if args.ref_cache:
-            np.savez(args.ref_cache, a=ref_a, b=ref_b, seconds=ref_seconds)
+    ref_a, ref_b, ref_seconds = reference(scene(), args.ref_spp, args.ref_cache)
     ref = 0.5 * (ref_a + ref_b)
     ref_noise = relative_rmse(ref_a, ref_b) / 2.0
     rows = []

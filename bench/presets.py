@@ -10,13 +10,11 @@ import argparse
 import os
 import time
 
-import numpy as np
 
-from bench.cornell_vs_cycles import scene, stack
+from bench.cornell_vs_cycles import reference, scene, stack
 
 import radiosity_baker
 from radiosity_baker.core.settings import PRESETS
-import cycles_oracle
 from conftest import corner_radiance, relative_rmse
 
 
@@ -27,17 +25,7 @@ def main(argv=None):
     ap.add_argument("--out", help="also write the table as Markdown to this file")
     args = ap.parse_args(argv)
     radiosity_baker.register()
-    objects = scene()
-    if args.ref_cache and os.path.exists(args.ref_cache):
-        data = np.load(args.ref_cache)
-        ref_a, ref_b = data["a"], data["b"]
-    else:
-        print(f"reference: Cycles {args.ref_spp} spp × 2 seeds ...", flush=True)
-        t = time.perf_counter()
-        ref_a = stack(cycles_oracle.bake_corner_radiance(objects, args.ref_spp, seed=11), objects)
-        ref_b = stack(cycles_oracle.bake_corner_radiance(objects, args.ref_spp, seed=12), objects)
-        if args.ref_cache:
-            np.savez(args.ref_cache, a=ref_a, b=ref_b, seconds=time.perf_counter() - t)
+    ref_a, ref_b, _ = reference(scene(), args.ref_spp, args.ref_cache)
     ref = 0.5 * (ref_a + ref_b)
     lines = ["| preset | seconds | luminance rel. RMSE | elements | shots or sweeps | unshot |",
              "|---|---:|---:|---:|---:|---:|"]

@@ -12,7 +12,7 @@ from .raycast import RayCaster
 from .scene import Scene, validate
 from .settings import BakeSettings
 from .solver import LUMINANCE, Solution, gather_steps, scatter, solve_steps
-from .steps import Step, drive, scaled
+from .steps import Step, drive, mapped, scaled
 from .tolerances import TOLERANCES
 
 log = logging.getLogger(__name__)
@@ -452,18 +452,11 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     def monotone(steps, hh=None):
         # The inner computation's steps with the bake's never-decreasing fraction; a solver's
         # (R, 3) previews on ``hh`` become Previews.
-        try:
-            while True:
-                try:
-                    s = next(steps)
-                except StopIteration as stop:
-                    return stop.value
-                shown = (preview(hh, s.preview, s.unshot_fraction)
-                         if hh is not None and s.preview is not None else None)
-                yield step(s.fraction, s.message, unshot_fraction=s.unshot_fraction,
-                           preview=shown)
-        finally:
-            steps.close()
+        def bake_step(s):
+            shown = (preview(hh, s.preview, s.unshot_fraction)
+                     if hh is not None and s.preview is not None else None)
+            return step(s.fraction, s.message, unshot_fraction=s.unshot_fraction, preview=shown)
+        return mapped(steps, bake_step)
 
     t = time.perf_counter()
     scene, more = validate(scene, settings.skip_degenerate, tol)

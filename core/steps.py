@@ -60,21 +60,23 @@ def drive(steps: Steps, progress: Optional[Callable[[float, str], None]] = None,
             progress(step.fraction, step.message)
 
 
-def scaled(steps: Steps, lo: float, hi: float, preview=None):
-    """``steps`` with fractions mapped onto [lo, hi] (and previews mapped through ``preview``,
-    a function of the inner preview callable, where given); returns the inner result."""
+def mapped(steps: Steps, fn: Callable[[Step], Step]):
+    """``steps`` with every Step passed through ``fn``; returns the inner result (and closes
+    the inner computation when closed itself)."""
     try:
         while True:
             try:
                 step = next(steps)
             except StopIteration as stop:
                 return stop.value
-            inner = step.preview
-            yield replace(step, fraction=lo + (hi - lo) * step.fraction,
-                          preview=(inner if preview is None or inner is None
-                                   else preview(inner)))
+            yield fn(step)
     finally:
         steps.close()
+
+
+def scaled(steps: Steps, lo: float, hi: float):
+    """``steps`` with fractions mapped onto [lo, hi]; returns the inner result."""
+    return mapped(steps, lambda s: replace(s, fraction=lo + (hi - lo) * s.fraction))
 
 
 #: Seconds between the steps :func:`in_background` yields while its work runs.

@@ -291,6 +291,20 @@ def _write(job, result, targets, maps, notes):
                                lightmaps=tuple(i.name for i in images))
 
 
+def progress_lines(template, every=0.1, seconds=5.0):
+    """A ``progress(fraction, message)`` callable that prints ``template.format(fraction=…,
+    message=…)`` for headless runs: a line per ``every`` of progress or per ``seconds``,
+    whichever comes first, and the last one."""
+    shown = [-1.0, 0.0]      # fraction and time of the last line printed
+
+    def progress(fraction, message):
+        now = time.perf_counter()
+        if fraction - shown[0] >= every or now - shown[1] >= seconds or fraction >= 1.0:
+            print(template.format(fraction=fraction, message=message), flush=True)
+            shown[:] = [fraction, now]
+    return progress
+
+
 def bake(scene=None, progress=None, should_cancel=None, **kwargs):
     """Bake ``scene`` and write the result; returns the :class:`BakeReport`.
 

@@ -43,9 +43,10 @@ def _operator_props():
     return props
 
 
-def _new_job(context, values):
+def _new_job(context, values, progress=None):
     return api.BakeJob(
-        context.scene, settings=core_settings(values), selected_only=values["selected_only"],
+        context.scene, progress=progress, settings=core_settings(values),
+        selected_only=values["selected_only"],
         output=values["output"], attribute_name=values["attribute_name"],
         material_hookup=values["material_hookup"], lightmap_uv=values["lightmap_uv"],
         lightmap_shared=values["lightmap_shared"], lightmap_save=values["lightmap_save"])
@@ -84,17 +85,13 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         wm = context.window_manager
         background = bpy.app.background
         try:
-            job = _new_job(context, values)
+            # Headless runs show their progress in the log, a line at a time.
+            job = _new_job(context, values, progress=(
+                api.progress_lines("Radiosity {fraction:4.0%}: {message}") if background else None))
             wm.progress_begin(0, 100)
-            shown = [-1.0, 0.0]   # fraction and time of the last line printed
             try:
                 while job.step(0.5 if background else 0.0):
                     wm.progress_update(int(100 * job.fraction))
-                    now = time.perf_counter()
-                    if background and (job.fraction - shown[0] >= 0.1 or now - shown[1] >= 5.0):
-                        # Headless runs show their progress in the log, a line at a time.
-                        print(f"Radiosity {job.fraction:4.0%}: {job.message}", flush=True)
-                        shown[:] = [job.fraction, now]
                 report = job.finish()
             finally:
                 wm.progress_end()
