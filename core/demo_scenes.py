@@ -233,3 +233,205 @@ def bright_room(rho=0.9, resolution=3):
     grey = (float(rho),) * 3
     return specs, {name: (grey if emit == (0.0, 0.0, 0.0) else refl, emit)
                    for name, (refl, emit) in mats.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# Benchmark scenes (bench/speed.py): an office, a furnace box and a large floor plan.
+
+
+def triangulated(spec: MeshSpec) -> MeshSpec:
+    """The spec with every quad split along its 0–2 diagonal (triangles padded with −1)."""
+    f = np.asarray(spec.faces, np.int64)
+    quad = f[:, 3] >= 0
+    a = f[:, [0, 1, 2]]
+    b = f[quad][:, [0, 2, 3]]
+    tris = np.concatenate([a, b])
+    return MeshSpec(spec.name, spec.vertices, np.concatenate([tris, -np.ones((len(tris), 1), np.int64)], 1),
+                    spec.material)
+
+
+def box_mesh(name, lo, hi, material, resolution=1, open_bottom=False):
+    """A closed axis-aligned box from ``lo`` to ``hi`` (3,), normals outward, each side a
+    ``resolution``-per-metre grid (at least 1 cell); without its bottom when ``open_bottom``."""
+    x0, y0, z0 = lo
+    x1, y1, z1 = hi
+    sides = [
+        [(x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1)],       # top
+        [(x0, y0, z0), (x1, y0, z0), (x1, y0, z1), (x0, y0, z1)],       # −y
+        [(x1, y0, z0), (x1, y1, z0), (x1, y1, z1), (x1, y0, z1)],       # +x
+        [(x1, y1, z0), (x0, y1, z0), (x0, y1, z1), (x1, y1, z1)],       # +y
+        [(x0, y1, z0), (x0, y0, z0), (x0, y0, z1), (x0, y1, z1)],       # −x
+    ]
+    if not open_bottom:
+        sides.append([(x0, y0, z0), (x0, y1, z0), (x1, y1, z0), (x1, y0, z0)])
+    parts = []
+    for c in sides:
+        c = np.asarray(c, np.float64)
+        nu = max(1, int(round(resolution * np.linalg.norm(c[1] - c[0]))))
+        nv = max(1, int(round(resolution * np.linalg.norm(c[3] - c[0]))))
+        parts.append(grid_quad(c, nu, nv))
+    return MeshSpec(name, *_merge(parts), material)
+
+
+def uv_sphere(name, center, radius, material, segments=24, rings=12):
+    """A welded UV sphere (triangles at the poles, quads between), normals outward."""
+    c = np.asarray(center, np.float64)
+    theta = np.pi * np.arange(1, rings) / rings
+    phi = 2 * np.pi * np.arange(segments) / segments
+    ring = np.stack([np.sin(theta)[:, None] * np.cos(phi)[None], np.sin(theta)[:, None]
+                     * np.sin(phi)[None], np.repeat(np.cos(theta)[:, None], segments, 1)], -1)
+    verts = np.concatenate([[c + (0, 0, radius)], c + radius * ring.reshape(-1, 3),
+                            [c - (0, 0, radius)]])
+    k = np.arange(segments)
+    k1 = (k + 1) % segments
+    top = np.stack([np.zeros(segments, np.int64), 1 + k, 1 + k1, -np.ones(segments, np.int64)], 1)
+    faces = [top]
+    for r in range(rings - 2):
+        a, b = 1 + r * segments, 1 + (r + 1) * segments
+        faces.append(np.stack([a + k, b + k, b + k1, a + k1], 1))
+    last = len(verts) - 1
+    a = 1 + (rings - 2) * segments
+    faces.append(np.stack([a + k, np.full(segments, last), a + k1, -np.ones(segments, np.int64)], 1))
+    return MeshSpec(name, verts, np.concatenate(faces), material)
+
+
+def _translated(spec, offset, name=None):
+    return MeshSpec(name or spec.name, spec.vertices + np.asarray(offset, np.float64), spec.faces,
+                    spec.material)
+
+
+#: Materials of :func:`office` and :func:`floor_plan`: name → (reflectance, emitted radiance).
+OFFICE_MATERIALS: Dict[str, Tuple[tuple, tuple]] = {
+    "Wall": ((0.75, 0.73, 0.68), (0.0, 0.0, 0.0)),
+    "Floor": ((0.45, 0.33, 0.22), (0.0, 0.0, 0.0)),
+    "Ceiling": ((0.8, 0.8, 0.8), (0.0, 0.0, 0.0)),
+    "Wood": ((0.55, 0.38, 0.2), (0.0, 0.0, 0.0)),
+    "Blue": ((0.15, 0.25, 0.6), (0.0, 0.0, 0.0)),
+    "Metal": ((0.3, 0.3, 0.32), (0.0, 0.0, 0.0)),
+    "Luminaire": ((0.0, 0.0, 0.0), (12.0, 11.5, 10.5)),
+}
+
+
+def _furniture(x, y, res, detail=1.0):
+    """A table with four legs, two chairs, a shelf and a floor lamp's pole for a room whose
+    lower corner is (x, y); returns specs (object names without the room prefix)."""
+    o = np.array([x, y, 0.0])
+    out = [box_mesh("Table", o + (1.6, 1.5, 0.72), o + (3.2, 2.4, 0.76), "Wood", res)]
+    for i, (lx, ly) in enumerate([(1.65, 1.55), (3.11, 1.55), (1.65, 2.31), (3.11, 2.31)]):
+        out.append(box_mesh(f"Leg{i}", o + (lx, ly, 0.0), o + (lx + 0.04, ly + 0.04, 0.72), "Metal",
+                            res, open_bottom=True))
+    for i, (cx, cy, back) in enumerate([(2.1, 0.95, -1), (2.7, 2.95, 1)]):
+        out.append(box_mesh(f"Seat{i}", o + (cx - 0.22, cy - 0.22, 0.42), o + (cx + 0.22, cy + 0.22, 0.47),
+                            "Blue", res))
+        by = cy - 0.22 if back < 0 else cy + 0.18
+        out.append(box_mesh(f"Back{i}", o + (cx - 0.22, by, 0.47), o + (cx + 0.22, by + 0.04, 0.95),
+                            "Blue", res))
+    out.append(box_mesh("Shelf", o + (0.1, 3.45, 0.0), o + (1.5, 3.85, 1.9), "Wood", res,
+                        open_bottom=True))
+    v, f = tube((x + 4.4, y + 0.5), 0.025, 0.0, 1.5, segments=max(6, int(12 * detail)), rings=4)
+    out.append(MeshSpec("LampPole", v + 0.0, f, "Metal"))
+    out.append(uv_sphere("LampShade", (x + 4.4, y + 0.5, 1.62), 0.12, "Wall",
+                         segments=max(8, int(24 * detail)), rings=max(4, int(12 * detail))))
+    return out
+
+
+def _luminaires(x, y, size, z):
+    """Two 1.2 × 0.3 m ceiling panels facing down, 2 cm under the ceiling at height z."""
+    out = []
+    for i, cy in enumerate((size[1] * 0.3, size[1] * 0.7)):
+        cx = size[0] / 2
+        c = [(x + cx - 0.6, y + cy - 0.15, z), (x + cx - 0.6, y + cy + 0.15, z),
+             (x + cx + 0.6, y + cy + 0.15, z), (x + cx + 0.6, y + cy - 0.15, z)]
+        out.append(MeshSpec(f"Luminaire{i}", np.array(c), np.array([[0, 1, 2, 3]]), "Luminaire"))
+    return out
+
+
+#: Where :func:`office` puts its floor lamp's bulb (a Blender point light), and its power.
+OFFICE_LAMP = {"location": (4.4, 0.5, 1.62), "energy": 40.0, "radius": 0.05}
+
+
+def office(resolution=4):
+    """An office, 5 × 4 × 2.8 m: a table with chairs, a shelf, a floor lamp (its bulb is a Blender
+    point light, :data:`OFFICE_LAMP`) and two ceiling luminaires (emitting panels). Walls are
+    ``resolution``-per-metre grids. Returns (specs, materials)."""
+    size = (5.0, 4.0, 2.8)
+    walls = room_walls(size)
+    specs = []
+    for name, c in walls.items():
+        c = np.asarray(c, np.float64)
+        nu = max(1, int(round(resolution * np.linalg.norm(c[1] - c[0]))))
+        nv = max(1, int(round(resolution * np.linalg.norm(c[3] - c[0]))))
+        mat = "Floor" if name == "Floor" else "Ceiling" if name == "Ceiling" else "Wall"
+        specs.append(MeshSpec(name, *grid_quad(c, nu, nv), mat))
+    specs += _furniture(0.0, 0.0, max(1, resolution // 2))
+    specs += _luminaires(0.0, 0.0, size, size[2] - 0.02)
+    return specs, OFFICE_MATERIALS
+
+
+#: Materials of :func:`furnace_box`: every wall reflects ρ and emits Le, so L = Le / (1 − ρ).
+FURNACE_MATERIALS: Dict[str, Tuple[tuple, tuple]] = {
+    "Furnace": ((0.5, 0.5, 0.5), (1.0, 1.0, 1.0)),
+}
+
+
+def furnace_box(resolution=6):
+    """A closed 1 m box, every wall ρ = 0.5 and emitting 1: exact radiance 2 everywhere (the
+    white furnace test). Returns (specs, materials)."""
+    specs = closed_box((1.0, 1.0, 1.0), resolution, "Furnace")
+    return specs, FURNACE_MATERIALS
+
+
+def _wall_with_door(name, a, b, height, cell, door, material):
+    """A vertical wall from ``a`` to ``b`` (x, y) of ``height``, a grid of ``cell``-sized
+    triangles; ``door`` = (width, height) opening centred along it, or None. One-faced: its
+    normal points left of a→b."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    length = float(np.linalg.norm(b - a))
+    nu = max(1, int(round(length / cell)))
+    nv = max(1, int(round(height / cell)))
+    verts, faces = grid_quad([(*a, 0.0), (*b, 0.0), (*b, height), (*a, height)], nu, nv)
+    if door is not None:
+        i, j = np.meshgrid(np.arange(nu), np.arange(nv))
+        u = (i.ravel() + 0.5) / nu * length
+        v = (j.ravel() + 0.5) / nv * height
+        hole = (np.abs(u - length / 2) < door[0] / 2) & (v < door[1])
+        faces = faces[~hole]
+    return MeshSpec(name, verts, faces, material)
+
+
+def floor_plan(rooms=(5, 4), room_size=(5.0, 4.0, 3.0), cell=0.18, furniture_detail=1.0):
+    """A floor of ``rooms[0] × rooms[1]`` furnished offices joined by doors, all triangles: each
+    room has the furniture of :func:`office` and one ceiling luminaire pair; the walls between
+    rooms are single two-sided sheets with a 1 × 2.1 m door. With the defaults: 20 rooms, about
+    112 000 triangles. Returns (specs, materials)."""
+    nx, ny = rooms
+    sx, sy, sz = room_size
+    specs = []
+    door = (1.0, 2.1)
+    for ix in range(nx):
+        for iy in range(ny):
+            x, y = ix * sx, iy * sy
+            p = f"R{ix}{iy}_"
+            nu, nv = int(round(sx / cell)), int(round(sy / cell))
+            specs.append(MeshSpec(p + "Floor", *grid_quad([(x, y, 0), (x + sx, y, 0), (x + sx, y + sy, 0),
+                                                           (x, y + sy, 0)], nu, nv), "Floor"))
+            specs.append(MeshSpec(p + "Ceiling", *grid_quad([(x, y, sz), (x, y + sy, sz),
+                                                             (x + sx, y + sy, sz), (x + sx, y, sz)],
+                                                            nv, nu), "Ceiling"))
+            # Walls: the room's −x and −y walls (shared with the neighbour there, with a door),
+            # and the outer walls on the +x / +y edge of the floor.
+            specs.append(_wall_with_door(p + "WallY", (x + sx, y), (x, y), sz, cell,
+                                         door if iy > 0 else None, "Wall"))
+            specs.append(_wall_with_door(p + "WallX", (x, y), (x, y + sy), sz, cell,
+                                         door if ix > 0 else None, "Wall"))
+            if iy == ny - 1:
+                specs.append(_wall_with_door(p + "WallYOut", (x, y + sy), (x + sx, y + sy), sz, cell,
+                                             None, "Wall"))
+            if ix == nx - 1:
+                specs.append(_wall_with_door(p + "WallXOut", (x + sx, y + sy), (x + sx, y), sz,
+                                             cell, None, "Wall"))
+            specs += [_translated(s, (0, 0, 0), p + s.name)
+                      for s in _furniture(x, y, 4, furniture_detail)]
+            specs += [_translated(s, (0, 0, 0), p + s.name)
+                      for s in _luminaires(x, y, room_size, sz - 0.02)]
+    return [triangulated(s) for s in specs], OFFICE_MATERIALS

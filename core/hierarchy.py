@@ -107,23 +107,26 @@ class FaceGrid:
         det = np.where(np.abs(det) > 0, det, 1e-300)
         tu = (p[:, 0] * a2[:, 1] - p[:, 1] * a2[:, 0]) / det
         tv = (a1[:, 0] * p[:, 1] - a1[:, 1] * p[:, 0]) / det
-        # Quads: Newton on the bilinear map from the quad's centre.
-        u = np.full(len(face), 0.5)
-        v = np.full(len(face), 0.5)
-        b = a1 - a2 + a3  # p(u,v) = u·a1 + v·a3 + u v (a2 − a1 − a3)
-        b = -b
-        for _ in range(8):
-            r = u[:, None] * a1 + v[:, None] * a3 + (u * v)[:, None] * b - p
-            ju = a1 + v[:, None] * b
-            jv = a3 + u[:, None] * b
-            dj = ju[:, 0] * jv[:, 1] - ju[:, 1] * jv[:, 0]
-            dj = np.where(np.abs(dj) > 0, dj, 1e-300)
-            du = (r[:, 0] * jv[:, 1] - r[:, 1] * jv[:, 0]) / dj
-            dv = (ju[:, 0] * r[:, 1] - ju[:, 1] * r[:, 0]) / dj
-            u = u - du
-            v = v - dv
-        u = np.where(q, u, tu)
-        v = np.where(q, v, tv)
+        # Quads: Newton on the bilinear map from the quad's centre (quad rows only).
+        u, v = tu, tv
+        qi = np.flatnonzero(q)
+        if len(qi):
+            a1, a3, pq = a1[qi], a3[qi], p[qi]
+            b = -(a1 - a2[qi] + a3)  # p(u,v) = u·a1 + v·a3 + u v (a2 − a1 − a3)
+            uq = np.full(len(qi), 0.5)
+            vq = np.full(len(qi), 0.5)
+            for _ in range(8):
+                r = uq[:, None] * a1 + vq[:, None] * a3 + (uq * vq)[:, None] * b - pq
+                ju = a1 + vq[:, None] * b
+                jv = a3 + uq[:, None] * b
+                dj = ju[:, 0] * jv[:, 1] - ju[:, 1] * jv[:, 0]
+                dj = np.where(np.abs(dj) > 0, dj, 1e-300)
+                uq = uq - (r[:, 0] * jv[:, 1] - r[:, 1] * jv[:, 0]) / dj
+                vq = vq - (ju[:, 0] * r[:, 1] - ju[:, 1] * r[:, 0]) / dj
+            u = u.copy()
+            v = v.copy()
+            u[qi] = uq
+            v[qi] = vq
         S = self.scale
         return np.stack([u * self.nu[face] * S, v * self.nv[face] * S], axis=1)
 

@@ -9,7 +9,7 @@ SIDE_OUTPUT_MODES = ("AUTO", "FRONT")
 #: Values accepted by :attr:`BakeSettings.form_factor_method`.
 FORM_FACTOR_METHODS = ("HYBRID", "HEMICUBE", "MONTE_CARLO")
 #: Values accepted by :attr:`BakeSettings.solver`.
-SOLVERS = ("AUTO", "PROGRESSIVE", "GAUSS_SEIDEL", "JACOBI")
+SOLVERS = ("AUTO", "PROGRESSIVE", "GAUSS_SEIDEL", "JACOBI", "RAY_GATHER")
 
 
 @dataclass(frozen=True)

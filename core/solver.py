@@ -67,8 +67,9 @@ def _cosine_directions(uv, normals):
     square samples ``uv`` (k, n, 2)."""
     rad = np.sqrt(uv[..., 0])
     phi = 2 * np.pi * uv[..., 1]
-    local = np.stack([rad * np.cos(phi), rad * np.sin(phi), np.sqrt(1 - uv[..., 0])], -1)
-    return np.einsum("knj,kjm->knm", local, local_frames(normals))
+    f = local_frames(normals)[:, None]                                    # (k, 1, 3, 3)
+    return ((rad * np.cos(phi))[..., None] * f[..., 0, :] + (rad * np.sin(phi))[..., None] * f[..., 1, :]
+            + np.sqrt(1 - uv[..., 0])[..., None] * f[..., 2, :])
 
 
 def _map_param(parent, is_quad, local, shared=False):
@@ -231,6 +232,7 @@ class _Rows:
                                            (h.element_area[:, None] * self.w).ravel(),
                                            minlength=h.n_receivers)
         self.prim_face = h.grid.triangles()[1]
+        self.face_single = np.diff(h.face_elements) == 1
         ratio = (h.patch_size / h.patch_size_target) ** 2
         self.samples = np.clip(np.round(settings.visibility_samples * ratio), 1,
                                settings.visibility_samples).astype(np.int64)
@@ -344,15 +346,19 @@ class _Rows:
         return (seen.reshape(n, k).sum(axis=1), np.full(n, float(k)),
                 (w * seen).reshape(n, k).sum(axis=1), w.reshape(n, k).sum(axis=1))
 
-    def _mc_table(self, receivers):
-        """Monte Carlo form factors by ray casting from the receivers (Malley's method):
-        ``16 × visibility_samples`` stratified cosine-weighted rays per receiver; F_r→e is the
-        share that first hits element e. Bounded and energy-conserving (a receiver's row sums to
-        the share of its rays that hit anything). Returns (receiver, element, F) sorted by the
-        element's patch."""
+    def ray_table(self, receivers, rays, seed_salt=11):
+        """Monte Carlo form factors by ray casting from the receivers (Malley's method): ``rays``
+        stratified cosine-weighted rays per receiver; F_r→e is the share that first hits element
+        e. Bounded and energy-conserving (a receiver's row sums to the share of its rays that hit
+        anything); cost and memory linear in the receivers.
+
+        Returns
+        -------
+        recv : (n,) int32, elem : (n,) int32, val : (n,) float32 — sorted by receiver
+        """
         h = self.h
-        n = 16 * int(self.settings.visibility_samples)
-        rng = np.random.default_rng(self.settings.seed + 11)
+        n = int(rays)
+        rng = np.random.default_rng(self.settings.seed + seed_salt)
         E0 = h.n_elements // 2
         recv_all, elem_all, val_all = [], [], []
         chunk = max(1, (1 << 20) // n)
@@ -365,19 +371,30 @@ class _Rows:
             prim, t = self.caster.intersect(org, dirs)
             hit = np.flatnonzero(prim >= 0)
             face = self.prim_face[prim[hit]]
-            pts = org[hit] + dirs[hit] * t[hit, None]
             side = (np.einsum("ij,ij->i", dirs[hit], h.grid.normal[face]) > 0).astype(np.int64)
-            e0, _ = h.locate(face, h.grid.world_to_lattice(face, pts))
+            # A face of one element needs no search (most faces of a large, finely modelled scene).
+            e0 = np.where(self.face_single[face], h.face_elements[face], -1)
+            look = np.flatnonzero(~self.face_single[face])
+            if len(look):
+                pts = org[hit[look]] + dirs[hit[look]] * t[hit[look], None]
+                e0[look], _ = h.locate(face[look], h.grid.world_to_lattice(face[look], pts))
             ok = e0 >= 0
-            r_of = np.repeat(rr, n)[hit][ok]
+            r_of = (hit[ok] // n + a).astype(np.int64)                    # index into receivers
             e_of = e0[ok] + side[ok] * E0
-            key, count = np.unique(r_of.astype(np.int64) * h.n_elements + e_of, return_counts=True)
-            recv_all.append(key // h.n_elements)
-            elem_all.append(key % h.n_elements)
-            val_all.append(count / n)
-        recv = np.concatenate(recv_all) if recv_all else np.zeros(0, np.int64)
-        elem = np.concatenate(elem_all) if elem_all else np.zeros(0, np.int64)
-        val = np.concatenate(val_all) if val_all else np.zeros(0)
+            key, count = np.unique(r_of * h.n_elements + e_of, return_counts=True)
+            recv_all.append(receivers[key // h.n_elements].astype(np.int32))
+            elem_all.append((key % h.n_elements).astype(np.int32))
+            val_all.append((count / n).astype(np.float32))
+        if not recv_all:
+            return np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)
+        return np.concatenate(recv_all), np.concatenate(elem_all), np.concatenate(val_all)
+
+    def _mc_table(self, receivers):
+        """:meth:`ray_table` with ``16 × visibility_samples`` rays per receiver, as (receiver,
+        element, F, patch starts) sorted by the element's patch (the MONTE_CARLO rows)."""
+        h = self.h
+        recv, elem, val = self.ray_table(receivers, 16 * int(self.settings.visibility_samples))
+        recv, elem, val = recv.astype(np.int64), elem.astype(np.int64), val.astype(np.float64)
         order = np.argsort(h.element_patch[elem], kind="stable")
         recv, elem, val = recv[order], elem[order], val[order]
         starts = np.searchsorted(h.element_patch[elem], np.arange(h.n_patches + 1))
@@ -728,13 +745,24 @@ def matrix_bytes(h):
     return 8 * h.n_receivers ** 2
 
 
+#: AUTO switches from progressive refinement to ray gathering above this many (patch,
+#: receiver) pairs per side: a shot costs about 5 µs per pair in front of the shooter, and
+#: convergence takes about two shots per patch, so past ~10⁹ pairs shooting would take minutes.
+RAY_GATHER_PAIRS = 5e8
+
+
 def choose_solver(h, settings):
     """The solver a bake of ``h`` runs: the setting's, or for ``"AUTO"`` Gauss-Seidel where the
-    full matrix fits ``settings.matrix_budget_mb``, progressive refinement otherwise."""
+    full matrix fits ``settings.matrix_budget_mb``, ray gathering where patches × receivers
+    exceed :data:`RAY_GATHER_PAIRS` (large scenes of many small faces), progressive refinement
+    otherwise."""
     if settings.solver != "AUTO":
         return settings.solver
-    return ("GAUSS_SEIDEL" if matrix_bytes(h) <= settings.matrix_budget_mb * 2 ** 20
-            else "PROGRESSIVE")
+    if matrix_bytes(h) <= settings.matrix_budget_mb * 2 ** 20:
+        return "GAUSS_SEIDEL"
+    if (h.n_patches // 2) * (h.n_receivers // 2) > RAY_GATHER_PAIRS:
+        return "RAY_GATHER"
+    return "PROGRESSIVE"
 
 
 @dataclass(frozen=True)
@@ -919,6 +947,8 @@ def solve_steps(h, direct_irradiance, caster, settings, tol=TOLERANCES):
     try:
         if method == "PROGRESSIVE":
             return (yield from _progressive(ctx, settings, tol))
+        if method == "RAY_GATHER":
+            return (yield from _ray_gathering(ctx, settings))
         return (yield from _gathering(ctx, settings, method == "JACOBI"))
     finally:
         if rows.pool is not None:
@@ -1191,6 +1221,142 @@ def _gathering(ctx, settings, jacobi):
     return ctx.finish(L, gathers, ctx.rw[gathers] @ res[gathers], ctx.rw @ res, unshot_abs,
                       absorbed, escaped, settings, shot=shot,
                       solver="JACOBI" if jacobi else "GAUSS_SEIDEL", shots=0, steps=sweeps)
+
+
+#: Cosine-weighted rays per receiver for RAY_GATHER's table, per visibility sample.
+_GATHER_RAYS_PER_SAMPLE = 16
+#: Table entries whose gathers one numpy pass does (memory: ~30 bytes each).
+_GATHER_CHUNK = 1 << 22
+
+
+def _table_incident(table, Le, R):
+    """(R, 3) Σ_e F_r→e · Le[e] over the ray table (recv, elem, val) for element radiance Le."""
+    recv, elem, val = table
+    out = np.zeros((R, 3))
+    Le32 = Le.astype(np.float32)
+    for a in range(0, len(recv), _GATHER_CHUNK):
+        b = a + _GATHER_CHUNK
+        r, v, le = recv[a:b], val[a:b], Le32[elem[a:b]]
+        for c in range(3):
+            out[:, c] += np.bincount(r, v * le[:, c], minlength=R)
+    return out
+
+
+def receiver_clusters(h):
+    """Receivers that share a position (within 10⁻⁶ of the scene) and a normal.
+
+    Returns
+    -------
+    rep : (C,) int64 — one receiver of each cluster
+    cluster : (R,) int64 — the cluster of each receiver
+    """
+    q = np.round(h.receiver_position / (1e-6 * h.diagonal)).astype(np.int64)
+    qn = np.round(h.receiver_normal * 1e4).astype(np.int64)
+    key = np.concatenate([q, qn], axis=1)
+    order = np.lexsort(key.T[::-1])
+    k = key[order]
+    start = np.concatenate([[True], (k[1:] != k[:-1]).any(axis=1)])
+    cid = np.cumsum(start) - 1
+    cluster = np.empty(len(key), np.int64)
+    cluster[order] = cid
+    return order[start], cluster
+
+
+def _ray_gathering(ctx, settings):
+    """Ray gathering for large scenes: cost and memory linear in the receivers.
+
+    1. Emitting patches shoot once with the analytic hybrid rows (their light arrives sharp, with
+       its shadows), added to the Blender lights' direct light.
+    2. Every receiver casts ``16 × visibility_samples`` cosine-weighted rays once (one batched
+       Embree pass); the share that first hits element e is F_r→e — a sparse table of the
+       receivers' form factors, colour-free like every row.
+    3. Jacobi sweeps of the reflected light L_r = B + S(K L_r) through that table (emission
+       excluded: step 1 carried it), with the ambient estimate as a coarse correction, until the
+       residual (the unshot power) falls below ``settings.unshot_threshold``.
+    """
+    h, rows, R, ev, w = ctx.h, ctx.rows, ctx.R, ctx.ev, ctx.w
+    twin, valid = ctx.twin, ctx.valid
+    t_start = time.perf_counter()
+    t0 = time.perf_counter()
+    # Receivers at one point with one normal (the corners that faces meeting at a vertex each
+    # have) gather the same light: one of them gathers for all.
+    rep, cluster = receiver_clusters(h)
+    emitters = np.flatnonzero(h.patch_emission.max(axis=1) > 0)
+    corner_em = h.patch_emission[h.element_patch][:, None, :] * valid
+    reachable = ctx.lit | (h.receiver_emission.max(axis=1) > 0)
+    inc_em = np.zeros((R, 3))
+    batch = max(1, min(settings.shots_per_step, _step_cap(h)))
+    for a in range(0, len(emitters), batch):
+        got = yield from in_background(rows.gather_rows, emitters[a:a + batch], rep,
+                                       fraction=0.2 * a / len(emitters), message="emitters")
+        inc_em += yield from in_background(_incident, got, corner_em, w, reachable, ev, R,
+                                           fraction=0.2 * a / len(emitters), message="emitters")
+        done = min(a + batch, len(emitters))
+        yield Step(0.2 * done / len(emitters), f"shot {done} of {len(emitters)} emitters",
+                   preview=lambda: np.maximum(ctx.L0, 0.0))
+    inc_em = inc_em[rep][cluster]
+    n_rays = _GATHER_RAYS_PER_SAMPLE * int(settings.visibility_samples)
+    table = yield from in_background(rows.ray_table, rep, n_rays, fraction=0.2,
+                                     message="casting gather rays")
+    # The table's receivers renumbered to clusters: a sweep gathers once per cluster.
+    pos = np.full(R, -1, np.int64)
+    pos[rep] = np.arange(len(rep))
+    table = (pos[table[0]].astype(np.int32), table[1], table[2])
+    rows.seconds += time.perf_counter() - t0
+    rows.computed += len(emitters)
+    yield Step(0.5, f"{len(table[0]) / 1e6:.1f} M form factors from "
+               f"{len(rep) * n_rays / 1e6:.0f} M rays", preview=lambda: np.maximum(ctx.L0, 0.0))
+
+    def incident(Lr):
+        return _table_incident(table, np.einsum("ek,ekc->ec", w, Lr[ev]), len(rep))[cluster]
+
+    emission = h.receiver_emission
+    B = ctx.L0 - emission + _scatter(h, inc_em, twin)      # reflected light without the table
+    Lr = B.copy()
+
+    def residual(Lr):
+        KL = incident(Lr)
+        return KL, B + _scatter(h, KL, twin) - Lr
+
+    KL, res = residual(Lr)
+    gathers = ctx.lit | (_scatter(h, inc_em + KL, twin).max(axis=1) > 0)
+    max_sweeps = max(16, settings.max_shots // max(h.n_patches, 1))
+    sweeps = 0
+    t_solve = time.perf_counter()
+    while True:
+        L = emission + Lr
+        unshot_abs = ctx.rw @ np.abs(res)
+        landed = ctx.rw @ (inc_em + KL)
+        escaped = float((ctx.rw @ L - landed) @ LUMINANCE)
+        kept = ctx.emitted - escaped
+        left = float(unshot_abs @ LUMINANCE)
+        if ctx.emitted <= 0 or left <= settings.unshot_threshold * kept:
+            break
+        if sweeps >= max_sweeps or time.perf_counter() - t_start > settings.max_seconds:
+            break
+        Lr = Lr + res
+        sweeps += 1
+        KL, res = yield from in_background(residual, Lr, fraction=0.5, message=f"sweep {sweeps}")
+        gathers |= _scatter(h, KL, twin).max(axis=1) > 0
+        if settings.overshoot:
+            amb, _, _ = ctx.ambient(gathers, ctx.rw[gathers] @ res[gathers])
+            corr = np.where(gathers[:, None], ctx.albedo * np.maximum(amb, 0.0)[None, :], 0.0)
+            KL_c, res_c = yield from in_background(residual, Lr + corr, fraction=0.5,
+                                                   message=f"sweep {sweeps}")
+            if (ctx.rw @ np.abs(res_c)) @ LUMINANCE < (ctx.rw @ np.abs(res)) @ LUMINANCE:
+                Lr, KL, res = Lr + corr, KL_c, res_c
+        frac = 0.5 + 0.5 * _progress_fraction(left, max(kept, 1e-300), settings.unshot_threshold)
+        yield Step(frac, f"sweep {sweeps}, unshot {min(left / max(kept, 1e-300), 1.0):.2%}"
+                   + _eta(t_solve, (frac - 0.5) * 2), unshot_fraction=left / max(kept, 1e-300),
+                   preview=lambda: np.maximum(emission + Lr + res, 0.0))
+    KL_all = inc_em + KL
+    absorbed = float((ctx.rw @ (KL_all * (1 - ctx.albedo))) @ LUMINANCE)
+    L = emission + Lr
+    lum_e = h.element_area * np.einsum("ek,ek->e", w, (L @ LUMINANCE)[ev])
+    shot = np.bincount(h.element_patch, lum_e, minlength=h.n_patches)
+    return ctx.finish(L + res, gathers, ctx.rw[gathers] @ res[gathers], ctx.rw @ res, unshot_abs,
+                      absorbed, escaped, settings, shot=shot, solver="RAY_GATHER",
+                      shots=len(emitters), steps=sweeps)
 
 
 def gather(h, radiance, receivers, direct_irradiance, caster, settings, ambient=None,
