@@ -86,6 +86,25 @@ class FaceGrid:
         tri = c[:, 0] + u3 * (c[:, 1] - c[:, 0]) + v3 * (c[:, 2] - c[:, 0])
         return np.where(q[:, None], quad, tri)
 
+    def hit_to_lattice(self, face, second, u, v, points):
+        """Float lattice coordinates (k, 2) of ray hits on ``face`` from Embree's barycentrics.
+
+        ``second``: the hit is on a quad's (0, 2, 3) triangle; ``u``, ``v``: weights of that
+        triangle's second and third vertex. Exact for triangles and parallelograms; other quads
+        fall back to :meth:`world_to_lattice` on ``points`` (k, 3)."""
+        c = self.corners[face]
+        q = self.is_quad[face]
+        s = np.where(q & ~second, u + v, u)
+        t = np.where(q & second, u + v, v)
+        skew = np.linalg.norm(c[:, 0] + c[:, 2] - c[:, 1] - c[:, 3], axis=1)
+        size = np.linalg.norm(c[:, 2] - c[:, 0], axis=1)
+        S = self.scale
+        out = np.stack([s * self.nu[face] * S, t * self.nv[face] * S], axis=1)
+        bent = np.flatnonzero(q & (skew > 1e-9 * np.maximum(size, 1e-300)))
+        if len(bent):
+            out[bent] = self.world_to_lattice(face[bent], points[bent])
+        return out
+
     def world_to_lattice(self, face, points):
         """Float lattice coordinates (k, 2) of world ``points`` (k, 3) lying on ``face`` (k,)."""
         c = self.corners[face]

@@ -89,9 +89,9 @@ class RayCaster:
         prim = np.asarray(res["primID"]).astype(np.int64)
         prim[norm <= 0] = -1
         t = np.where(prim >= 0, np.asarray(res["tfar"], dtype=np.float64), np.inf)
-        return prim, t
+        return prim, t, np.asarray(res["u"]), np.asarray(res["v"])
 
-    def intersect(self, origins, directions):
+    def intersect(self, origins, directions, barycentric=False):
         """Closest hit along each ray origins[i] + t·directions[i], t ≥ 0.
 
         Parameters
@@ -107,10 +107,14 @@ class RayCaster:
             Index into the ``triangles`` the caster was built from, −1 on a miss.
         t : (k,) float64
             Distance to the hit along the unit direction (scene units), ``inf`` on a miss.
+        u, v : (k,) float32, only with ``barycentric``
+            The hit's weights on the triangle's second and third vertex.
         """
         if len(origins) == 0:
-            return np.zeros(0, np.int64), np.zeros(0)
-        return self._run_chunked(self._intersect_chunk, origins, directions)
+            out = np.zeros(0, np.int64), np.zeros(0), np.zeros(0, np.float32), np.zeros(0, np.float32)
+        else:
+            out = self._run_chunked(self._intersect_chunk, origins, directions)
+        return out if barycentric else out[:2]
 
     def _run_chunked(self, chunk_fn, a, b):
         """chunk_fn over row spans of (a, b), threaded for big batches; results concatenated."""

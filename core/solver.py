@@ -389,6 +389,99 @@ class _Rows:
             return np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)
         return np.concatenate(recv_all), np.concatenate(elem_all), np.concatenate(val_all)
 
+    def ray_openness(self, receivers, rays, seed_salt=17):
+        """(len(receivers),) share of ``rays`` cosine-weighted rays from each receiver that hit a
+        surface's front or leave the scene: low for a receiver enclosed by backs (the floor under
+        a block, the inside of a closed object), which no light can reach."""
+        h = self.h
+        n = int(rays)
+        rng = np.random.default_rng(self.settings.seed + seed_salt)
+        out = np.zeros(len(receivers))
+        chunk = max(1, (1 << 20) // n)
+        for a in range(0, len(receivers), chunk):
+            rr = receivers[a:a + chunk]
+            uv = (stratified_unit_square(n, rng)[None] + rng.random((len(rr), 1, 2))) % 1.0
+            dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
+            prim, _ = self.caster.intersect(np.repeat(self.r_origin[rr], n, axis=0), dirs)
+            face = self.prim_face[np.maximum(prim, 0)]
+            back = (prim >= 0) & (np.einsum("ij,ij->i", dirs, h.grid.normal[face]) > 0)
+            out[a:a + len(rr)] = 1.0 - back.reshape(len(rr), n).mean(axis=1)
+        return out
+
+    def ray_corner_table(self, receivers, rays, live=None, seed_salt=11):
+        """:meth:`ray_table` to the points the rays hit instead of whole elements: each hit
+        spreads its 1/rays over the corners of the element it hits by their interpolation
+        weights there, so a receiver gathers the radiance where its rays land (next to a block's
+        base, on a lamp's hot spot) rather than the element's mean.
+
+        Returns
+        -------
+        row : (n,) int32 — position in ``receivers`` of the gathering receiver
+        col : (n,) int32 — the receiver (an element corner) whose radiance it gathers
+        val : (n,) float32 — its weight; sorted by ``row``
+
+        ``live`` (R,) bool: corners light can reach. A hit spreads its weight over the corners of
+        its element on the gathering receiver's side (when it has any): seen from the room, the
+        visible part of a floor element that runs under a block is lit like its open corners, not
+        darkened by the enclosed ones; seen from under the block, it is dark like them.
+        """
+        h = self.h
+        n = int(rays)
+        R = h.n_receivers
+        F = len(h.grid.corners)
+        E0 = h.n_elements // 2
+        chunk = max(1, (1 << 18) // n)
+        starts = list(range(0, len(receivers), chunk))
+        rngs = np.random.default_rng(self.settings.seed + seed_salt).spawn(len(starts))
+
+        def part(a, rng):
+            rr = receivers[a:a + chunk]
+            base = stratified_unit_square(n, rng)
+            uv = (base[None] + rng.random((len(rr), 1, 2))) % 1.0
+            dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
+            org = np.repeat(self.r_origin[rr], n, axis=0)
+            prim, t, bu, bv = self.caster.intersect(org, dirs, barycentric=True)
+            hit = np.flatnonzero(prim >= 0)
+            p = prim[hit]
+            face = self.prim_face[p]
+            side = (np.einsum("ij,ij->i", dirs[hit], h.grid.normal[face]) > 0).astype(np.int64)
+            u, v = bu[hit].astype(np.float64), bv[hit].astype(np.float64)
+            second = p >= F                    # the (0, 2, 3) half of a quad
+            zero = np.zeros_like(u)
+            wts = np.stack([1 - u - v, np.where(second, zero, u), np.where(second, u, v),
+                            np.where(second, v, zero)], axis=1)
+            col = h.corner_receiver[face, :, side]                            # (k, 4)
+            look = np.flatnonzero(~self.face_single[face])
+            if len(look):
+                pts = org[hit[look]] + dirs[hit[look]] * t[hit[look], None]
+                lat = h.grid.hit_to_lattice(face[look], second[look], u[look], v[look], pts)
+                e0, wl = h.locate(face[look], lat)
+                found = e0 >= 0
+                col[look] = np.where(found[:, None], h.element_vertices[np.maximum(e0, 0) + side[look] * E0], -1)
+                wts[look] = np.where(found[:, None], wl, 0.0)
+            if live is not None:
+                # Corners on the gathering receiver's side of the discontinuity: open ones for an
+                # open receiver, enclosed ones for an enclosed one (so no light leaks in).
+                mine = live[rr[hit // n]]
+                lw = wts * (live[np.maximum(col, 0)] == mine[:, None])
+                total, live_total = wts.sum(axis=1), lw.sum(axis=1)
+                wts = np.where((live_total > 0)[:, None],
+                               lw * (total / np.where(live_total > 0, live_total, 1.0))[:, None], wts)
+            keep = (col >= 0) & (wts > 0)
+            pos = np.repeat((hit // n + a)[:, None], 4, axis=1)[keep].astype(np.int64)
+            key, inv = np.unique(pos * R + col[keep], return_inverse=True)
+            return ((key // R).astype(np.int32), (key % R).astype(np.int32),
+                    (np.bincount(inv.ravel(), wts[keep]) / n).astype(np.float32))
+
+        # Chunks on both threads (numpy and Embree release the GIL), each with its own stream.
+        if self.pool is not None and len(starts) > 1:
+            parts = list(self.pool.map(part, starts, rngs))
+        else:
+            parts = [part(a, g) for a, g in zip(starts, rngs)]
+        if not parts:
+            return np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)
+        return tuple(np.concatenate(x) for x in zip(*parts))
+
     def _mc_table(self, receivers):
         """:meth:`ray_table` with ``16 × visibility_samples`` rays per receiver, as (receiver,
         element, F, patch starts) sorted by the element's patch (the MONTE_CARLO rows)."""
@@ -1225,12 +1318,14 @@ def _gathering(ctx, settings, jacobi):
 
 #: Cosine-weighted rays per receiver for RAY_GATHER's table, per visibility sample.
 _GATHER_RAYS_PER_SAMPLE = 16
+#: Rays per receiver cluster that tell enclosed receivers (no ray reaches a front) from open ones.
+_OPENNESS_RAYS = 16
 #: Table entries whose gathers one numpy pass does (memory: ~30 bytes each).
 _GATHER_CHUNK = 1 << 22
 
 
 def _table_incident(table, Le, R):
-    """(R, 3) Σ_e F_r→e · Le[e] over the ray table (recv, elem, val) for element radiance Le."""
+    """(R, 3) Σ val · Le[col] over a ray table (row, col, val) for radiance Le at its columns."""
     recv, elem, val = table
     out = np.zeros((R, 3))
     Le32 = Le.astype(np.float32)
@@ -1296,19 +1391,20 @@ def _ray_gathering(ctx, settings):
                    preview=lambda: np.maximum(ctx.L0, 0.0))
     inc_em = inc_em[rep][cluster]
     n_rays = _GATHER_RAYS_PER_SAMPLE * int(settings.visibility_samples)
-    table = yield from in_background(rows.ray_table, rep, n_rays, fraction=0.2,
+    openness = yield from in_background(rows.ray_openness, rep, _OPENNESS_RAYS, fraction=0.2,
+                                        message="casting gather rays")
+    # Enclosed: most rays meet backs (under a block, inside a closed object; from in there the
+    # floor under the block is a front, so "any front" would leak light in through it).
+    live = (openness > 0.5)[cluster]
+    table = yield from in_background(rows.ray_corner_table, rep, n_rays, live, fraction=0.2,
                                      message="casting gather rays")
-    # The table's receivers renumbered to clusters: a sweep gathers once per cluster.
-    pos = np.full(R, -1, np.int64)
-    pos[rep] = np.arange(len(rep))
-    table = (pos[table[0]].astype(np.int32), table[1], table[2])
     rows.seconds += time.perf_counter() - t0
     rows.computed += len(emitters)
     yield Step(0.5, f"{len(table[0]) / 1e6:.1f} M form factors from "
                f"{len(rep) * n_rays / 1e6:.0f} M rays", preview=lambda: np.maximum(ctx.L0, 0.0))
 
     def incident(Lr):
-        return _table_incident(table, np.einsum("ek,ekc->ec", w, Lr[ev]), len(rep))[cluster]
+        return _table_incident(table, Lr, len(rep))[cluster]
 
     emission = h.receiver_emission
     B = ctx.L0 - emission + _scatter(h, inc_em, twin)      # reflected light without the table
