@@ -130,6 +130,16 @@ def bake(scene=None, **settings):
     return api.bake(scene, **settings)
 
 
+def relight(scene=None, **settings):
+    """Re-solve the last bake of ``scene`` in this session with the scene's current colours,
+    emission and light strengths, reusing its hierarchy, Embree scene, direct-light visibility
+    and form factors; returns the report. Raises :class:`radiosity_baker.core.RadiosityError`
+    when there is nothing to relight (no bake yet, or the geometry, a light's placement or a
+    quality setting changed). :func:`bake` does this by itself whenever it can."""
+    from .operators import api
+    return api.bake(scene, relight="ONLY", **settings)
+
+
 def bake_job(scene=None, **settings):
     """A bake in steps — ``job.step()``, ``job.preview()``, ``job.cancel()``, ``job.finish()``
     (see :class:`radiosity_baker.operators.api.BakeJob`) — for scripts that show progress or

@@ -54,7 +54,7 @@ def _parser():
         elif f.name == "side_output":
             p.add_argument(flag, choices=["AUTO", "FRONT"], default=None)
         elif f.name == "solver":
-            p.add_argument(flag, choices=["AUTO", "PROGRESSIVE", "GAUSS_SEIDEL", "JACOBI"],
+            p.add_argument(flag, choices=["AUTO", "PROGRESSIVE", "GAUSS_SEIDEL", "JACOBI", "RAY_GATHER"],
                            default=None)
         elif f.name == "lightmap_content":
             p.add_argument(flag, choices=["RADIANCE", "IRRADIANCE"], default=None)

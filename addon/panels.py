@@ -14,6 +14,7 @@ def _draw_main(layout, context):
     row = col.row(align=True)
     row.scale_y = 1.4
     row.operator("radiosity.bake", icon="LIGHT_SUN")
+    row.operator("radiosity.relight", icon="FILE_REFRESH", text="")
     row.operator("radiosity.clear", icon="X", text="")
     row = layout.row(align=True)
     for key, (label, _, _) in PRESETS.items():

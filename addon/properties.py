@@ -56,12 +56,16 @@ def setting_props():
         "solver": EnumProperty(
             name="Solver", description="How the light is spread once the form factors are known",
             items=[("AUTO", "Automatic", "Gauss-Seidel where the full matrix fits the memory "
-                    "budget, progressive refinement otherwise"),
+                    "budget, ray gathering for large scenes of many small faces, progressive "
+                    "refinement otherwise"),
                    ("PROGRESSIVE", "Progressive", "Shoot the brightest patches first (Cohen et "
                     "al. 1988): cost follows the patches, memory stays small"),
                    ("GAUSS_SEIDEL", "Gauss-Seidel", "Gather with the full matrix, updating in "
                     "place: for small scenes"),
-                   ("JACOBI", "Jacobi", "Gather with the full matrix, all receivers at once")],
+                   ("JACOBI", "Jacobi", "Gather with the full matrix, all receivers at once"),
+                   ("RAY_GATHER", "Ray Gather", "Lamps and emitters shoot once with analytic "
+                    "form factors, then every vertex gathers through rays cast once: cost "
+                    "linear in the scene, for large scenes and fast previews")],
             default=_DEFAULT.solver),
         "overshoot": BoolProperty(
             name="Overshoot", description="Shoot the light each patch is still expected to "

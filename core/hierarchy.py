@@ -20,7 +20,7 @@ Receivers are the element vertices of each face (shared by that face's elements,
 faces), inset a hair into the face so that a vertex on a contact edge takes the limit from inside
 its face.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -711,3 +711,20 @@ def refine(scene, h, split, tol=TOLERANCES):
                       new_receivers=np.concatenate([new0, new0 + R0]),
                       interp_receivers=np.concatenate([src, src + R0_old]),
                       interp_weights=np.concatenate([wts, wts]))
+
+
+def with_materials(h, scene):
+    """``h`` with the reflectance, transmittance and emission of ``scene``'s materials (the same
+    faces as the scene ``h`` was built from: only colours may differ) — a relight's hierarchy."""
+    geo, mats = scene.geometry, scene.materials
+    W = h.grid.width
+    r_mat = geo.face_material[h.receiver_key // (W * W)]
+    p_mat = geo.face_material[h.patch_face]
+
+    def both(a):
+        return np.concatenate([a, a])
+
+    return replace(h, receiver_rho=both(mats.reflectance[r_mat]),
+                   receiver_tau=both(mats.transmittance[r_mat]),
+                   receiver_emission=both(mats.emission[r_mat]),
+                   patch_rho=mats.reflectance[p_mat], patch_emission=mats.emission[p_mat])

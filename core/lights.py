@@ -72,7 +72,8 @@ def _rotated(uv, idx, rotation):
     return (uv[None] + rotation[idx][:, None, :]) % 1.0
 
 
-def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far, rotation=None):
+def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far, rotation=None,
+                      per_light=False):
     """Irradiance from every Blender light at oriented points.
 
     Parameters
@@ -91,11 +92,15 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
         sample differently, so a penumbra made of many points (lightmap texels) shows noise
         that averages out instead of contour bands.
 
+    per_light : bool
+        Return each light's irradiance per unit of its ``power`` instead (colour-free: a relight
+        with new colours or strengths multiplies it by the new powers).
+
     Returns
     -------
-    (r, 3) float64 irradiance (W/m²) per RGB band.
+    (r, 3) float64 irradiance (W/m²) per RGB band, or with ``per_light`` (r, l) per unit power.
     """
-    E = np.zeros((len(points), 3))
+    unit = np.zeros((len(points), len(lights)))
     origin = points + normals * offset
     for i in range(len(lights)):
         kind = lights.kind[i]
@@ -127,7 +132,7 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
             vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), n_s).mean(axis=1)
             falloff = d2[idx] + lights.soft_falloff[i] * lights.radius[i] ** 2
             e = intensity[idx] * cos_r[idx] / falloff * vis
-            E[idx] += e[:, None] * lights.power[i][None, :]
+            unit[idx, i] += e
         elif kind == SUN:
             to_sun = -lights.direction[i]
             cos_r = normals @ to_sun
@@ -148,7 +153,7 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
             tgt = origin[idx][:, None, :] + far * dirs
             org = np.repeat(origin[idx], n_s, axis=0)
             vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), n_s).mean(axis=1)
-            E[idx] += (cos_r[idx] * vis)[:, None] * lights.power[i][None, :]
+            unit[idx, i] += cos_r[idx] * vis
         elif kind == AREA:
             area = area_light_area(lights, i)
             if not area > 0:
@@ -175,6 +180,14 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
             tgt = tgt + lights.direction[i] * offset
             org = np.repeat(origin[idx], samples, axis=0)
             vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), samples).mean(axis=1)
-            radiance = lights.power[i] / (np.pi * area)
-            E[idx] += (np.pi * F * vis)[:, None] * radiance[None, :]
+            # Radiance P / (π A) per unit power: E = π L F · visible.
+            unit[idx, i] += F * vis / area
+    return unit if per_light else light_irradiance(unit, lights)
+
+
+def light_irradiance(unit, lights):
+    """(r, 3) irradiance from the per-unit-power irradiance ``unit`` (r, l) of ``lights``."""
+    E = np.zeros((len(unit), 3))
+    for i in range(len(lights)):
+        E += unit[:, i:i + 1] * lights.power[i][None, :]
     return E

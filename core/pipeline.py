@@ -6,12 +6,12 @@ from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
 
-from .hierarchy import Hierarchy, build_hierarchy, refine
-from .lights import direct_irradiance
+from .hierarchy import Hierarchy, build_hierarchy, refine, with_materials
+from .lights import direct_irradiance, light_irradiance
 from .raycast import RayCaster
 from .scene import Scene, validate
 from .settings import BakeSettings
-from .solver import LUMINANCE, Solution, gather_steps, scatter, solve_steps
+from .solver import LUMINANCE, Solution, form_factor_rows, gather_steps, scatter, solve_steps
 from .steps import Step, drive, mapped, scaled
 from .tolerances import TOLERANCES
 
@@ -53,6 +53,8 @@ class BakeReport:
     #: Lightmap images written (filled in by the Blender side) and texels baked.
     lightmaps: Tuple[str, ...] = ()
     lightmap_texels: int = 0
+    #: Whether this was a relight: the geometry-dependent work came from an earlier bake's cache.
+    relit: bool = False
 
     def as_dict(self) -> dict:
         """Plain data (for JSON, the UI and scripts)."""
@@ -65,7 +67,8 @@ class BakeReport:
                 "rays_skipped": self.rays_skipped, "element_levels": list(self.element_levels),
                 "solver": self.solver, "iterations": self.iterations,
                 "error_estimate": self.error_estimate, "energy": dict(self.energy or {}),
-                "lightmaps": list(self.lightmaps), "lightmap_texels": self.lightmap_texels}
+                "lightmaps": list(self.lightmaps), "lightmap_texels": self.lightmap_texels,
+                "relit": self.relit}
 
     @property
     def total_seconds(self) -> float:
@@ -80,7 +83,8 @@ class BakeReport:
         steps = (f"{self.shots} progressive shots" if self.solver == "PROGRESSIVE"
                  else f"{self.iterations} {self.solver.replace('_', '-').title()} sweeps")
         # Patches and elements per side (each face has a front and a back).
-        return (f"{self.total_seconds:.2f} s, {self.patches // 2} patches, "
+        return (f"{self.total_seconds:.2f} s{' (relit)' if self.relit else ''}, "
+                f"{self.patches // 2} patches, "
                 f"{self.elements // 2} elements, {steps}, {self.rays / 1e6:.1f} M rays "
                 f"({self.rays_per_second / 1e6:.2f} M rays/s), "
                 f"unshot {self.unshot_fraction:.2%}, error ≤ {self.error_estimate:.2%}")
@@ -115,6 +119,8 @@ class BakeResult:
     #: (R, 3) float64 — the Blender lights' direct irradiance at every receiver of
     #: :attr:`hierarchy`, as the solve used it (None: no lights).
     direct_irradiance: Optional[np.ndarray] = None
+    #: The bake's :class:`BakeCache` when it was asked to keep one (or relit from one).
+    cache: Optional["BakeCache"] = None
 
     def hierarchy_face(self, face):
         """(hierarchy face (k,), flipped (k,)) for faces of :attr:`scene`."""
@@ -293,14 +299,75 @@ def _show_coincident(full, coincident, h, radiance, corner, side, mode):
 
 
 def _direct(scene, h, caster, settings, tol, receivers=None, salt=1):
-    """(n, 3) irradiance from Blender lights at ``receivers`` of ``h`` (default: all)."""
+    """(n, l) irradiance per unit power of each Blender light at ``receivers`` of ``h`` (default:
+    all): colour-free, so a relight only multiplies it by the lights' new powers."""
     idx = np.arange(h.n_receivers) if receivers is None else np.asarray(receivers, np.int64)
     if not len(scene.lights):
-        return np.zeros((len(idx), 3))
+        return np.zeros((len(idx), 0))
     rng = np.random.default_rng(settings.seed + salt)
     return direct_irradiance(scene.lights, h.receiver_point[idx], h.receiver_normal[idx], caster,
                              tol.ray_offset * h.diagonal, settings.light_samples, rng,
-                             far=10.0 * h.diagonal)
+                             far=10.0 * h.diagonal, per_light=True)
+
+
+#: Settings a relight may change: they steer the solve, not the geometry-dependent work.
+RELIGHT_FREE = frozenset({"unshot_threshold", "max_shots", "max_seconds", "shots_per_step",
+                          "ambient", "overshoot", "strict", "side_output"})
+#: Light fields a relight may change (colour × strength); the rest place and shape the light.
+_LIGHT_FREE = frozenset({"names", "power"})
+
+
+def geometry_key(scene: Scene, settings: BakeSettings) -> str:
+    """A hash of everything the geometry-dependent work of a bake depends on: the faces, their
+    material slots, the lights' placement and shape, and every setting but :data:`RELIGHT_FREE`.
+    Equal keys: a bake may reuse the other's hierarchy, Embree scene, direct-light visibility and
+    form factors, and only re-solve."""
+    import hashlib
+    digest = hashlib.sha1()
+    geo = scene.geometry
+    for a in (geo.vertices, geo.faces, geo.face_material, geo.face_object):
+        arr = np.ascontiguousarray(a)
+        digest.update(str(arr.shape).encode() + arr.dtype.str.encode())
+        digest.update(arr.tobytes())
+    # Materials: only which ones transmit or emit, not how much (both change the solve's paths
+    # the same way a colour does, so they need no new geometry work: recorded for clarity).
+    lights = scene.lights
+    for name in sorted(lights.__dataclass_fields__):
+        if name in _LIGHT_FREE:
+            continue
+        arr = np.ascontiguousarray(getattr(lights, name))
+        digest.update(name.encode() + arr.tobytes())
+    for name in sorted(BakeSettings.__dataclass_fields__):
+        if name not in RELIGHT_FREE:
+            digest.update(f"{name}={getattr(settings, name)!r};".encode())
+    return digest.hexdigest()
+
+
+class BakeCache:
+    """The geometry-dependent work of a bake, kept for relighting: the validated scene, the final
+    (refined) hierarchy, the Embree scene, every receiver's direct light per unit power of each
+    light, and the form-factor store. A bake of a scene with the same :func:`geometry_key`
+    re-solves with it — new colours and light strengths, the same visibility. Holds native
+    memory and threads: :meth:`close` it (a newer cache replaces it)."""
+
+    def __init__(self, key, hierarchy, caster, rows, unit_direct, element_size, patch_size):
+        self.key = key
+        self.hierarchy = hierarchy
+        self.caster = caster
+        self.rows = rows
+        self.unit_direct = unit_direct
+        self.element_size = element_size
+        self.patch_size = patch_size
+
+    def matches(self, scene, settings):
+        return self.caster is not None and geometry_key(scene, settings) == self.key
+
+    def close(self):
+        if self.rows is not None:
+            self.rows.close()
+        if self.caster is not None:
+            self.caster.close()
+        self.caster = self.rows = None
 
 
 def _split_mask(h, radiance, settings):
@@ -424,9 +491,16 @@ def bake_scene(scene: Scene, settings: BakeSettings = BakeSettings(),
     return drive(bake_steps(scene, settings, tol), progress, should_cancel)
 
 
-def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERANCES):
+def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERANCES,
+               cache: Optional["BakeCache"] = None, keep_cache: bool = False):
     """:func:`bake_scene` in steps (see :mod:`radiosity_baker.core.steps`); returns the
     :class:`BakeResult`.
+
+    ``cache``: a :class:`BakeCache` of an earlier bake; when it :meth:`~BakeCache.matches` this
+    scene and settings (only colours, light strengths or solve settings changed) the bake is a
+    *relight*: it skips the hierarchy, Embree scene, direct-light rays and the form factors the
+    cache holds and only re-solves. ``keep_cache``: return the bake's own cache in
+    :attr:`BakeResult.cache` (the caller closes it) instead of closing its Embree scene.
 
     Each ``next()`` does a bounded piece of work — validation and the hierarchy, the direct
     light, one shooting step (or sweep), one subdivision level — and yields a :class:`Step`;
@@ -459,6 +533,8 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
         return mapped(steps, bake_step)
 
     t = time.perf_counter()
+    key = geometry_key(scene, settings) if (cache is not None or keep_cache) else None
+    relight = cache is not None and cache.caster is not None and cache.key == key
     scene, more = validate(scene, settings.skip_degenerate, tol)
     warnings += more
     full = scene
@@ -466,6 +542,24 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     scene, more = _drop_coincident(scene, coincident)
     warnings += more
     warnings += _small_next_to_the_offset(scene, tol)
+    if relight:
+        # A relight: the cached hierarchy with this scene's colours, the cached direct light
+        # times the lights' new powers, the cached form factors; only the solve runs.
+        h = with_materials(cache.hierarchy, scene)
+        E_direct = light_irradiance(cache.unit_direct, scene.lights)
+        seconds["hierarchy"] = time.perf_counter() - t
+        yield step(0.05, f"relighting {h.n_patches // 2} patches, {h.n_elements // 2} elements")
+        rays0 = cache.caster.rays_cast
+        t = time.perf_counter()
+        sol = yield from monotone(scaled(solve_steps(h, E_direct, cache.caster, settings, tol,
+                                                     rows=cache.rows), 0.05, 0.95), hh=h)
+        seconds["form_factors"] = sol.seconds_form_factors
+        seconds["solve"] = time.perf_counter() - t - sol.seconds_form_factors
+        result = _finish(full, coincident, h, sol, sol.receiver_radiance, sol.gathered, settings,
+                         warnings, seconds, cache.caster.rays_cast - rays0, cache.element_size,
+                         cache.patch_size, E_direct, cache, relit=True)
+        yield step(1.0, "done")
+        return result
     element_size, patch_size = auto_sizes(scene, settings)
     h = build_hierarchy(scene, element_size, patch_size, tol, depth=settings.max_depth)
     seconds["hierarchy"] = time.perf_counter() - t
@@ -475,10 +569,16 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     tris, _ = h.grid.triangles()
     caster = RayCaster(tris, settings.threads)
     seconds["embree"] = time.perf_counter() - t
+    # The cache holds the hierarchy the solve ran on; outputs that refine after the solve
+    # (element outputs) are not relit from it.
+    keep = keep_cache and not settings.element_output
+    rows = form_factor_rows(h, caster, settings, tol) if keep else None
+    new_cache = None
 
     try:
         t = time.perf_counter()
-        E_direct = _direct(scene, h, caster, settings, tol)
+        U = _direct(scene, h, caster, settings, tol)
+        E_direct = light_irradiance(U, scene.lights)
         yield step(0.02, "direct light")
         # Adaptive subdivision, first by the first bounce of light (Blender lights, and one shot
         # of every emitting patch — cheap: only emitters shoot, only new vertices are lit again):
@@ -507,8 +607,11 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
                 ref = refine(scene, h, split, tol)
                 h = ref.hierarchy
                 new = ref.new_receivers
-                e_new = _direct(scene, h, caster, settings, tol, new, salt=2 + len(new))
-                E_direct = _carry(ref, E_direct, e_new)
+                U = _carry(ref, U, _direct(scene, h, caster, settings, tol, new, salt=2 + len(new)))
+                E_direct = light_irradiance(U, scene.lights)
+                if rows is not None:
+                    rows.close()
+                    rows = form_factor_rows(h, caster, settings, tol)
                 lo = 0.03 + 0.02 * level / levels
                 lit = _carry(ref, lit, (yield from first_bounce(h, new, E_direct[new], lo,
                                                                 lo + 0.02 / levels)))
@@ -519,8 +622,10 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
                    "light done")
 
         t = time.perf_counter()
-        sol = yield from monotone(scaled(solve_steps(h, E_direct, caster, settings, tol),
+        sol = yield from monotone(scaled(solve_steps(h, E_direct, caster, settings, tol, rows=rows),
                                          0.05, 0.9), hh=h)
+        if rows is not None:
+            new_cache = BakeCache(key, h, caster, rows, U, element_size, patch_size)
         seconds["form_factors"] = sol.seconds_form_factors
         seconds["solve"] = time.perf_counter() - t - sol.seconds_form_factors
 
@@ -537,8 +642,8 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
             ref = refine(scene, h, split, tol)
             h = ref.hierarchy
             new = ref.new_receivers
-            E_direct = _carry(ref, E_direct, _direct(scene, h, caster, settings, tol, new,
-                                                     salt=3 + level))
+            U = _carry(ref, U, _direct(scene, h, caster, settings, tol, new, salt=3 + level))
+            E_direct = light_irradiance(U, scene.lights)
             L = _carry(ref, L, None)
             reached = _carry(ref, reached[:, None].astype(np.float64), None)[:, 0] > 0
             lo = 0.9 + 0.1 * level / levels
@@ -551,8 +656,24 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
                        preview=preview(h, lambda L=L: L, sol.unshot_fraction))
         seconds["subdivide"] = time.perf_counter() - t
         rays = caster.rays_cast
+        result = _finish(full, coincident, h, sol, L, reached, settings, warnings, seconds, rays,
+                         element_size, patch_size, E_direct, new_cache)
+    except BaseException:
+        if new_cache is not None:
+            new_cache.close()
+        elif rows is not None:
+            rows.close()
+        raise
     finally:
-        caster.close()
+        if new_cache is None:
+            caster.close()
+    yield step(1.0, "done")
+    return result
+
+
+def _finish(full, coincident, h, sol, L, reached, settings, warnings, seconds, rays, element_size,
+            patch_size, E_direct, cache, relit=False):
+    """The checks, the shown corner radiance and the report of a solved bake → BakeResult."""
     sol = replace(sol, receiver_radiance=L, gathered=reached)
     if sol.energy is not None and sol.energy.error > 1e-3:
         # A bookkeeping failure, not bad input: power appeared or vanished in the solve.
@@ -580,7 +701,6 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
                      escaped_fraction=sol.escaped_fraction, rays_skipped=sol.rays_skipped,
                      element_levels=tuple(int(x) for x in np.bincount(h.leaves.level.astype(np.int64))),
                      solver=sol.solver, iterations=sol.steps, error_estimate=sol.error_estimate,
-                     energy=_energy_dict(sol.energy))
+                     energy=_energy_dict(sol.energy), relit=relit)
     log.info("bake: %s", rep.summary())
-    yield step(1.0, "done")
-    return BakeResult(scene, h, sol, corner, side, rep, face_map, face_flip, E_direct)
+    return BakeResult(scene, h, sol, corner, side, rep, face_map, face_flip, E_direct, cache)

@@ -31,7 +31,8 @@ class BakeSettings:
         Stop shooting when unshot power falls below this fraction of the power first emitted
         (mesh emission plus first reflection of Blender lights).
     max_shots : int
-        Hard limit on patches shot (the gathering solvers count a sweep as every patch shot once).
+        Hard limit on patches shot (the gathering solvers count a sweep as every patch shot once;
+        RAY_GATHER as at most 1000 shots).
     max_seconds : float
         Hard limit on the solve's wall time.
     shots_per_step : int
@@ -69,8 +70,11 @@ class BakeSettings:
     solver : str
         ``"PROGRESSIVE"`` (shooting, Cohen et al. 1988: cost follows the patches, memory the
         cached rows), ``"GAUSS_SEIDEL"`` or ``"JACOBI"`` (gathering with the full receiver ×
-        receiver matrix), or ``"AUTO"``: Gauss-Seidel where that matrix fits
-        ``matrix_budget_mb``, progressive otherwise.
+        receiver matrix), ``"RAY_GATHER"`` (emitters shoot once with the analytic rows, then
+        Jacobi sweeps through a sparse table of ``16 × visibility_samples`` cosine rays cast once
+        from every receiver: cost and memory linear in the scene), or ``"AUTO"``: Gauss-Seidel
+        where that matrix fits ``matrix_budget_mb``, ray gathering past
+        ``solver.RAY_GATHER_PAIRS`` patch × receiver pairs, progressive otherwise.
     matrix_budget_mb : float
         Memory the full-matrix solvers may use (8 bytes × receivers²).
     overshoot : bool

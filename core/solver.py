@@ -20,6 +20,14 @@ Solvers (``settings.solver``, see :func:`choose_solver`):
   rays.
 * ``GAUSS_SEIDEL`` / ``JACOBI`` — gathering with the full receiver × receiver matrix built from the
   same rows (the source paper's first solver), with the ambient estimate as a coarse correction.
+* ``RAY_GATHER`` — for large scenes: emitting patches shoot once with the analytic rows, then
+  Jacobi sweeps gather through a sparse table of cosine-weighted rays cast once from every
+  receiver (one per point and normal), each hit weighted onto the corners around it. Cost and
+  memory are linear in the receivers, where shooting is quadratic.
+
+Everything the solvers build from geometry alone — rows, the matrix, the ray table, the escape
+fractions — lives in one store (:func:`form_factor_rows`), which a relight (new colours, the same
+geometry) hands back to :func:`solve_steps`.
 
 Both stop when the unshot power (for gathering: the residual, which is the same thing) falls
 below ``settings.unshot_threshold`` of the power that stays in the scene, or at the shot and time
@@ -220,6 +228,8 @@ class _Rows:
                                            np.arange(h.n_patches + 1))
         self.method = settings.form_factor_method
         self._mc = {}
+        #: What the full-matrix and ray-gather solvers built (colour-free), for a relight.
+        self.saved = {}
         self.counted = set()
         self.f_sum = np.zeros(h.n_receivers)
         self.rays_skipped = 0
@@ -236,6 +246,18 @@ class _Rows:
         ratio = (h.patch_size / h.patch_size_target) ** 2
         self.samples = np.clip(np.round(settings.visibility_samples * ratio), 1,
                                settings.visibility_samples).astype(np.int64)
+
+    def reset_counts(self):
+        """Start a solve's statistics (rows computed, their time, rays skipped) from zero."""
+        self.computed = 0
+        self.seconds = 0.0
+        self.rays_skipped = 0
+
+    def close(self):
+        """Stop the worker threads (the store can still be read)."""
+        if self.pool is not None:
+            self.pool.shutdown(wait=False)
+            self.pool = None
 
     def gather_rows(self, patches, receivers):
         """Rows of ``patches`` restricted to ``receivers`` (not cached): for a final gather."""
@@ -986,9 +1008,11 @@ class _Context:
         out = 0.0
         probes = 0
         if shot is not None and self.emitted > 0:
-            probes = _ESCAPE_RAYS * h.n_patches
-            esc = escape_fractions(h, self.rows.caster, self.rows.offset, _ESCAPE_RAYS,
-                                   seed=settings.seed)
+            esc = self.rows.saved.get("escape")
+            if esc is None:              # colour-free: a relight reuses it
+                probes = _ESCAPE_RAYS * h.n_patches
+                esc = self.rows.saved["escape"] = escape_fractions(
+                    h, self.rows.caster, self.rows.offset, _ESCAPE_RAYS, seed=settings.seed)
             out = float(shot @ esc)
         energy = EnergyBalance(emitted=np.pi * self.emitted, absorbed=np.pi * absorbed,
                                escaped=np.pi * out, discretization=np.pi * (escaped - out),
@@ -1029,12 +1053,26 @@ def solve(h, direct_irradiance, caster, settings, progress=None, should_cancel=N
     return drive(solve_steps(h, direct_irradiance, caster, settings, tol), progress, should_cancel)
 
 
-def solve_steps(h, direct_irradiance, caster, settings, tol=TOLERANCES):
+def form_factor_rows(h, caster, settings, tol=TOLERANCES):
+    """The colour-free form-factor store a solve of ``h`` fills: rows cached within
+    ``settings.form_factor_cache_mb``, the full-matrix solvers' matrix, the ray-gather table.
+    Keep it (and ``caster``) to re-solve the same geometry with other colours — a relight — and
+    :meth:`close` it when done."""
+    return _Rows(h, caster, settings, tol, np.random.default_rng(settings.seed))
+
+
+def solve_steps(h, direct_irradiance, caster, settings, tol=TOLERANCES, rows=None):
     """:func:`solve` in steps (see :mod:`radiosity_baker.core.steps`): one shooting step or
     sweep per ``next()``, each yielding its unshot fraction and a preview of the (R, 3) receiver
-    radiance so far (with the ambient term); returns the :class:`Solution`."""
-    rng = np.random.default_rng(settings.seed)
-    rows = _Rows(h, caster, settings, tol, rng)
+    radiance so far (with the ambient term); returns the :class:`Solution`.
+
+    ``rows``: a :func:`form_factor_rows` of the same geometry from an earlier solve (its
+    ``h`` may have other colours): what it holds is not computed again. Without it the solve
+    makes its own and closes it."""
+    own = rows is None
+    if own:
+        rows = form_factor_rows(h, caster, settings, tol)
+    rows.reset_counts()
     ctx = _Context(h, direct_irradiance, rows)
     method = choose_solver(h, settings)
     try:
@@ -1044,8 +1082,8 @@ def solve_steps(h, direct_irradiance, caster, settings, tol=TOLERANCES):
             return (yield from _ray_gathering(ctx, settings))
         return (yield from _gathering(ctx, settings, method == "JACOBI"))
     finally:
-        if rows.pool is not None:
-            rows.pool.shutdown(wait=False)
+        if own:
+            rows.close()
 
 
 def _eta(t_start, frac):
@@ -1213,30 +1251,37 @@ def _gathering(ctx, settings, jacobi):
     """
     h, rows, R, ev, w = ctx.h, ctx.rows, ctx.R, ctx.ev, ctx.w
     t_start = time.perf_counter()
-    K = np.zeros((R, R))
-    flat = K.reshape(-1)
-    near_rows = []
     patches = np.arange(h.n_patches)
     batch = max(1, min(settings.shots_per_step * 4, 4 * _step_cap(h)))
 
-    def add(idx, elem, coef):
+    def add(flat, idx, elem, coef):
         for k in range(4):
             m = coef[:, k] != 0
             np.add.at(flat, idx[m] * R + ev[elem[m], k], coef[m, k])
 
-    for a in range(0, len(patches), batch):
-        got = yield from in_background(rows.full_rows, patches[a:a + batch],
-                                       fraction=0.5 * a / len(patches), message="form factors")
-        add(*_entries(got, w, None, ev))
-        near = [g for g in got if len(g[3])]
-        if near:
-            e = np.zeros(0, np.int32)
-            f = np.zeros(0, np.float64)
-            near_rows += [(e, e, f, g[3], g[4], g[5]) for g in near]
-        frac = 0.5 * min(1.0, (a + batch) / len(patches))
-        # Until the sweeps start, the display shows the emitters and the direct light.
-        yield Step(frac, f"form factors: {min(a + batch, len(patches))} of {len(patches)} "
-                   "patches" + _eta(t_start, frac), preview=lambda: np.maximum(ctx.L0, 0.0))
+    if "matrix" in rows.saved:
+        # A relight: the matrix is colour-free; only the near entries' re-weighting by where
+        # light reaches depends on the light.
+        K0, near_rows = rows.saved["matrix"]
+        K = K0.copy()
+    else:
+        K = np.zeros((R, R))
+        near_rows = []
+        for a in range(0, len(patches), batch):
+            got = yield from in_background(rows.full_rows, patches[a:a + batch],
+                                           fraction=0.5 * a / len(patches), message="form factors")
+            add(K.reshape(-1), *_entries(got, w, None, ev))
+            near = [g for g in got if len(g[3])]
+            if near:
+                e = np.zeros(0, np.int32)
+                f = np.zeros(0, np.float64)
+                near_rows += [(e, e, f, g[3], g[4], g[5]) for g in near]
+            frac = 0.5 * min(1.0, (a + batch) / len(patches))
+            # Until the sweeps start, the display shows the emitters and the direct light.
+            yield Step(frac, f"form factors: {min(a + batch, len(patches))} of {len(patches)} "
+                       "patches" + _eta(t_start, frac), preview=lambda: np.maximum(ctx.L0, 0.0))
+        rows.saved["matrix"] = (K.copy(), near_rows)
+    flat = K.reshape(-1)
     # Which receivers light reaches (the fixed point of "gathers from a reached corner"), then
     # near entries re-weighted over reached corners as the shooting solver does.
     reached = ctx.lit | (h.receiver_emission.max(axis=1) > 0)
@@ -1254,7 +1299,7 @@ def _gathering(ctx, settings, jacobi):
     if near_rows:
         idx, elem, raw = _entries(near_rows, w, None, ev)
         _, _, live = _entries(near_rows, w, reached, ev)
-        add(idx, elem, live - raw)
+        add(flat, idx, elem, live - raw)
 
     L0 = ctx.L0
     L = L0.copy()
@@ -1325,15 +1370,16 @@ _GATHER_CHUNK = 1 << 22
 
 
 def _table_incident(table, Le, R):
-    """(R, 3) Σ val · Le[col] over a ray table (row, col, val) for radiance Le at its columns."""
-    recv, elem, val = table
+    """(R, 3) Σ val · Le[col] over a ray table (row, col, val) sorted by row, for radiance Le at
+    its columns (one gather and one segmented sum per chunk, all three bands at once)."""
+    row, col, val = table
     out = np.zeros((R, 3))
-    Le32 = Le.astype(np.float32)
-    for a in range(0, len(recv), _GATHER_CHUNK):
-        b = a + _GATHER_CHUNK
-        r, v, le = recv[a:b], val[a:b], Le32[elem[a:b]]
-        for c in range(3):
-            out[:, c] += np.bincount(r, v * le[:, c], minlength=R)
+    Le32 = np.ascontiguousarray(Le, dtype=np.float32)
+    for a in range(0, len(row), _GATHER_CHUNK):
+        r = row[a:a + _GATHER_CHUNK]
+        x = Le32[col[a:a + _GATHER_CHUNK]] * val[a:a + _GATHER_CHUNK, None]
+        starts = np.flatnonzero(np.concatenate([[True], r[1:] != r[:-1]]))
+        out[r[starts]] += np.add.reduceat(x, starts, axis=0)
     return out
 
 
@@ -1375,33 +1421,42 @@ def _ray_gathering(ctx, settings):
     t0 = time.perf_counter()
     # Receivers at one point with one normal (the corners that faces meeting at a vertex each
     # have) gather the same light: one of them gathers for all.
-    rep, cluster = receiver_clusters(h)
+    saved = rows.saved.setdefault("ray_gather", {"rows": {}})
+    if "clusters" not in saved:
+        saved["clusters"] = receiver_clusters(h)
+    rep, cluster = saved["clusters"]
     emitters = np.flatnonzero(h.patch_emission.max(axis=1) > 0)
     corner_em = h.patch_emission[h.element_patch][:, None, :] * valid
     reachable = ctx.lit | (h.receiver_emission.max(axis=1) > 0)
     inc_em = np.zeros((R, 3))
     batch = max(1, min(settings.shots_per_step, _step_cap(h)))
-    for a in range(0, len(emitters), batch):
-        got = yield from in_background(rows.gather_rows, emitters[a:a + batch], rep,
-                                       fraction=0.2 * a / len(emitters), message="emitters")
-        inc_em += yield from in_background(_incident, got, corner_em, w, reachable, ev, R,
-                                           fraction=0.2 * a / len(emitters), message="emitters")
-        done = min(a + batch, len(emitters))
-        yield Step(0.2 * done / len(emitters), f"shot {done} of {len(emitters)} emitters",
+    em_rows = saved["rows"]           # emitter → its row to the clusters' receivers
+    todo = np.array([p for p in emitters if int(p) not in em_rows], np.int64)
+    for a in range(0, len(todo), batch):
+        got = yield from in_background(rows.gather_rows, todo[a:a + batch], rep,
+                                       fraction=0.2 * a / len(todo), message="emitters")
+        em_rows.update(zip((int(p) for p in todo[a:a + batch]), got))
+        done = min(a + batch, len(todo))
+        yield Step(0.2 * done / len(todo), f"shot {done} of {len(todo)} emitters",
                    preview=lambda: np.maximum(ctx.L0, 0.0))
-    inc_em = inc_em[rep][cluster]
-    n_rays = _GATHER_RAYS_PER_SAMPLE * int(settings.visibility_samples)
-    openness = yield from in_background(rows.ray_openness, rep, _OPENNESS_RAYS, fraction=0.2,
-                                        message="casting gather rays")
-    # Enclosed: most rays meet backs (under a block, inside a closed object; from in there the
-    # floor under the block is a front, so "any front" would leak light in through it).
-    live = (openness > 0.5)[cluster]
-    table = yield from in_background(rows.ray_corner_table, rep, n_rays, live, fraction=0.2,
-                                     message="casting gather rays")
+    if len(emitters):
+        got = [em_rows[int(p)] for p in emitters]
+        inc_em = (yield from in_background(_incident, got, corner_em, w, reachable, ev, R,
+                                           fraction=0.2, message="emitters"))[rep][cluster]
+    if "table" not in saved:
+        n_rays = _GATHER_RAYS_PER_SAMPLE * int(settings.visibility_samples)
+        openness = yield from in_background(rows.ray_openness, rep, _OPENNESS_RAYS, fraction=0.2,
+                                            message="casting gather rays")
+        # Enclosed: most rays meet backs (under a block, inside a closed object; from in there the
+        # floor under the block is a front, so "any front" would leak light in through it).
+        live = (openness > 0.5)[cluster]
+        saved["table"] = yield from in_background(rows.ray_corner_table, rep, n_rays, live,
+                                                  fraction=0.2, message="casting gather rays")
+        yield Step(0.5, f"{len(saved['table'][0]) / 1e6:.1f} M form factors from "
+                   f"{len(rep) * n_rays / 1e6:.0f} M rays", preview=lambda: np.maximum(ctx.L0, 0.0))
+    table = saved["table"]
     rows.seconds += time.perf_counter() - t0
-    rows.computed += len(emitters)
-    yield Step(0.5, f"{len(table[0]) / 1e6:.1f} M form factors from "
-               f"{len(rep) * n_rays / 1e6:.0f} M rays", preview=lambda: np.maximum(ctx.L0, 0.0))
+    rows.computed += len(todo)
 
     def incident(Lr):
         return _table_incident(table, Lr, len(rep))[cluster]
@@ -1416,7 +1471,10 @@ def _ray_gathering(ctx, settings):
 
     KL, res = residual(Lr)
     gathers = ctx.lit | (_scatter(h, inc_em + KL, twin).max(axis=1) > 0)
-    max_sweeps = max(16, settings.max_shots // max(h.n_patches, 1))
+    # A sweep counts as every patch shot once, as for the full-matrix solvers, but as at most
+    # 1000 shots (a large scene's sweep costs its table's entries, not its patches' rows).
+    max_sweeps = max(1, settings.max_shots // max(min(h.n_patches, 1000), 1))
+    K_unit = None
     sweeps = 0
     t_solve = time.perf_counter()
     while True:
@@ -1436,9 +1494,16 @@ def _ray_gathering(ctx, settings):
         gathers |= _scatter(h, KL, twin).max(axis=1) > 0
         if settings.overshoot:
             amb, _, _ = ctx.ambient(gathers, ctx.rw[gathers] @ res[gathers])
-            corr = np.where(gathers[:, None], ctx.albedo * np.maximum(amb, 0.0)[None, :], 0.0)
-            KL_c, res_c = yield from in_background(residual, Lr + corr, fraction=0.5,
-                                                   message=f"sweep {sweeps}")
+            amb = np.maximum(amb, 0.0)
+            corr = np.where(gathers[:, None], ctx.albedo * amb[None, :], 0.0)
+            # The table is linear: K(corr) = amb · K(albedo on the gathering receivers), which
+            # changes only when they do — one table pass, not one per sweep.
+            if K_unit is None or (gathers != K_unit[0]).any():
+                K_unit = (gathers.copy(), (yield from in_background(
+                    incident, np.where(gathers[:, None], ctx.albedo, 0.0), fraction=0.5,
+                    message=f"sweep {sweeps}")))
+            KL_c = KL + amb[None, :] * K_unit[1]
+            res_c = B + _scatter(h, KL_c, twin) - (Lr + corr)
             if (ctx.rw @ np.abs(res_c)) @ LUMINANCE < (ctx.rw @ np.abs(res)) @ LUMINANCE:
                 Lr, KL, res = Lr + corr, KL_c, res_c
         frac = 0.5 + 0.5 * _progress_fraction(left, max(kept, 1e-300), settings.unshot_threshold)

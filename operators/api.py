@@ -22,7 +22,28 @@ log = logging.getLogger(__name__)
 #: Options that concern Blender output, not the engine.
 OUTPUT_OPTIONS = {"selected_only": False, "output": "ATTRIBUTE", "attribute_name": "Radiosity",
                   "material_hookup": False, "lightmap_uv": adapter.LIGHTMAP_UV,
-                  "lightmap_shared": False, "lightmap_save": "PACK"}
+                  "lightmap_shared": False, "lightmap_save": "PACK", "relight": "AUTO"}
+#: ``relight=``: reuse the last bake's geometry work when it matches (AUTO), require it (ONLY:
+#: the Relight operator), or neither use nor keep it (OFF).
+RELIGHT = ("AUTO", "ONLY", "OFF")
+#: Per Blender scene (by name): the core BakeCache of its last bake — hierarchy, Embree scene,
+#: direct-light visibility and form factors — for relighting. Lives for the session; dropped
+#: by Clear, by loading a file and by :func:`forget_caches`.
+_CACHES = {}
+
+
+def forget_caches(scene=None):
+    """Drop the relight cache of ``scene`` (or of every scene) and free its memory."""
+    names = list(_CACHES) if scene is None else [scene.name_full]
+    for name in names:
+        cache = _CACHES.pop(name, None)
+        if cache is not None:
+            cache.close()
+
+
+def relight_cache(scene):
+    """The relight cache of the Blender ``scene``, or None."""
+    return _CACHES.get(scene.name_full)
 #: What a bake writes: colour attributes, refined copies, lightmaps, or attributes and lightmaps.
 OUTPUTS = ("ATTRIBUTE", "REFINED_COPY", "LIGHTMAP", "BOTH")
 LIGHTMAP_SAVE = ("PACK", "EXR", "EXR_HALF")
@@ -55,6 +76,8 @@ def split_options(kwargs):
         raise InvalidSettingsError("lightmap_uv must not be empty")
     if out["lightmap_save"] not in LIGHTMAP_SAVE:
         raise InvalidSettingsError(f"lightmap_save = {out['lightmap_save']!r}: must be PACK, EXR or EXR_HALF")
+    if out["relight"] not in RELIGHT:
+        raise InvalidSettingsError(f"relight = {out['relight']!r}: must be AUTO, ONLY or OFF")
     return settings, out
 
 
@@ -115,6 +138,17 @@ class BakeJob:
         self.groups = (adapter.plan_lightmaps(self.export, settings, out["lightmap_uv"],
                                               out["lightmap_shared"]) if self.lightmaps else [])
         self.preview_attribute = out["attribute_name"] if self.attributes else PREVIEW_ATTRIBUTE
+        self.cache = None if out["relight"] == "OFF" else _CACHES.get(self.ctx.scene.name_full)
+        if self.cache is not None and not self.cache.matches(self.export.scene, settings):
+            if out["relight"] == "ONLY":
+                raise RadiosityError(
+                    "Nothing to relight: the geometry, a light's placement or size, or a quality "
+                    "setting changed since the last bake of this scene (a relight may change only "
+                    "colours, emission and light strengths). Bake again")
+            self.cache = None
+        elif self.cache is None and out["relight"] == "ONLY":
+            raise RadiosityError("Nothing to relight: bake this scene first (a relight re-solves "
+                                 "the last bake of this session with new colours and strengths)")
         self.fraction, self.message, self.unshot_fraction = 0.0, "starting", None
         self.state = "RUNNING"
         self.report = None
@@ -128,7 +162,12 @@ class BakeJob:
     def _run(self):
         settings, out = self.settings, self.options
         share = 0.8 if self.lightmaps else 1.0
-        result = yield from scaled(bake_steps(self.export.scene, settings), 0.0, share)
+        keep = out["relight"] != "OFF"
+        result = yield from scaled(bake_steps(self.export.scene, settings, cache=self.cache,
+                                              keep_cache=keep), 0.0, share)
+        if result.cache is not None and result.cache is not self.cache:
+            forget_caches(self.ctx.scene)       # the geometry changed: the new work replaces it
+            _CACHES[self.ctx.scene.name_full] = result.cache
         notes, maps, targets = [], [], []
         if self.lightmaps:
             t = time.perf_counter()
@@ -320,7 +359,10 @@ def bake(scene=None, progress=None, should_cancel=None, **kwargs):
         the viewport and renders), ``lightmap_uv`` (the lightmap UV map: made with xatlas, or
         the user's own if one of that name exists), ``lightmap_shared`` (one atlas image for
         all objects), ``lightmap_save`` ('PACK' into the .blend, or OpenEXR files beside it: 'EXR' 32-bit,
-        'EXR_HALF' half float).
+        'EXR_HALF' half float), ``relight`` ('AUTO': when only colours, emission or light
+        strengths changed since this scene's last bake in the session, re-solve with its
+        geometry work instead of redoing it; 'ONLY': that or an error; 'OFF': bake from
+        scratch and keep nothing).
 
     Raises
     ------
@@ -337,6 +379,7 @@ def bake(scene=None, progress=None, should_cancel=None, **kwargs):
 def clear(scene=None):
     """Remove everything bakes added to ``scene``; returns the number of datablocks cleaned."""
     scene = scene or bpy.context.scene
+    forget_caches(scene)
     n = adapter.clear(scene)
     if hasattr(scene, "radiosity"):
         scene.radiosity.last_report = ""

@@ -43,9 +43,9 @@ def _operator_props():
     return props
 
 
-def _new_job(context, values, progress=None):
+def _new_job(context, values, progress=None, relight="AUTO"):
     return api.BakeJob(
-        context.scene, progress=progress, settings=core_settings(values),
+        context.scene, progress=progress, settings=core_settings(values), relight=relight,
         selected_only=values["selected_only"],
         output=values["output"], attribute_name=values["attribute_name"],
         material_hookup=values["material_hookup"], lightmap_uv=values["lightmap_uv"],
@@ -66,6 +66,8 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
     bl_label = "Bake Radiosity"
     bl_options = {"REGISTER", "UNDO"}
     __annotations__ = _operator_props()
+    #: Reuse the last bake's geometry work when only colours and strengths changed.
+    _relight = "AUTO"
 
     @classmethod
     def poll(cls, context):
@@ -87,7 +89,8 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
         try:
             # Headless runs show their progress in the log, a line at a time.
             job = _new_job(context, values, progress=(
-                api.progress_lines("Radiosity {fraction:4.0%}: {message}") if background else None))
+                api.progress_lines("Radiosity {fraction:4.0%}: {message}") if background else None),
+                relight=self._relight)
             wm.progress_begin(0, 100)
             try:
                 while job.step(0.5 if background else 0.0):
@@ -110,7 +113,7 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             return self.execute(context)
         self._values = _settings_from(self, context)
         try:
-            self._job = _new_job(context, self._values)
+            self._job = _new_job(context, self._values, relight=self._relight)
         except RadiosityError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
@@ -236,6 +239,25 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             area.tag_redraw()
 
 
+class RADIOSITY_OT_relight(RADIOSITY_OT_bake):
+    """Re-solve the last bake with the current material colours, emission and light strengths, reusing its geometry, visibility and form factors (well under a second for a room)"""
+
+    bl_idname = "radiosity.relight"
+    bl_label = "Relight Radiosity"
+    bl_options = {"REGISTER", "UNDO"}
+    __annotations__ = _operator_props()
+    _relight = "ONLY"
+
+    @classmethod
+    def poll(cls, context):
+        if not super().poll(context):
+            return False
+        if api.relight_cache(context.scene) is None:
+            cls.poll_message_set("Bake first: a relight re-solves the last bake of this session")
+            return False
+        return True
+
+
 class RADIOSITY_OT_clear(bpy.types.Operator):
     """Remove everything the radiosity bake added (attributes, lightmaps and their UV maps, display nodes and materials, refined copies)"""
 
@@ -270,14 +292,24 @@ class RADIOSITY_OT_preset(bpy.types.Operator):
         return {"FINISHED"}
 
 
-classes = (RADIOSITY_OT_bake, RADIOSITY_OT_clear, RADIOSITY_OT_preset)
+classes = (RADIOSITY_OT_bake, RADIOSITY_OT_relight, RADIOSITY_OT_clear, RADIOSITY_OT_preset)
+
+
+@bpy.app.handlers.persistent
+def _forget_caches(*_):
+    """A file is loaded: the relight caches belong to the scenes that were open."""
+    api.forget_caches()
 
 
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
+    bpy.app.handlers.load_pre.append(_forget_caches)
 
 
 def unregister():
+    if _forget_caches in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_forget_caches)
+    api.forget_caches()
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)

@@ -25,7 +25,7 @@ def rel_rmse(a, b):
     return float(np.sqrt(np.mean((la - lb) ** 2)) / np.mean(lb))
 
 
-@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL"])
+@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL", "RAY_GATHER"])
 @pytest.mark.parametrize("rho", [0.5, 0.9, 0.99])
 def test_furnace_within_a_thousandth(solver, rho):
     # White furnace (reference-data.md): every corner of a closed box of uniform Le = 1 and ρ
@@ -99,7 +99,7 @@ def open_box(rho):
     return ds.to_scene(specs, {"Wall": ((rho,) * 3, (0.0,) * 3), "Emit": ((0.0,) * 3, (1.0,) * 3)})
 
 
-@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL", "JACOBI"])
+@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL", "JACOBI", "RAY_GATHER"])
 def test_open_box_escape_matches_the_closed_form(solver):
     # Black walls: the light that escapes is the bottom's outer side (half the emission) plus
     # what its inner side sends straight through the open top: F(square → parallel square at
@@ -111,7 +111,7 @@ def test_open_box_escape_matches_the_closed_form(solver):
     assert e["emitted_w"] == pytest.approx(np.pi * 2 * 1.0 * 1.0, rel=1e-6)   # 2 sides × 1 m²
 
 
-@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL"])
+@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL", "RAY_GATHER"])
 def test_energy_balance_closes_in_an_open_bright_box(solver):
     # Emitted = absorbed + escaped + still unshot, within 1e-3 of the emitted power; a brighter
     # box absorbs less and lets more out.
@@ -128,7 +128,7 @@ def test_energy_balance_closes_in_an_open_bright_box(solver):
     assert bright.escaped_fraction > dull.escaped_fraction
 
 
-@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL"])
+@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL", "RAY_GATHER"])
 def test_error_estimate_bounds_the_error_of_an_early_stop(solver):
     # Stopped early (5 % unshot) the bake's error against a tightly converged one stays under
     # the error estimate it reports; the tight one reports a far smaller estimate.
@@ -140,7 +140,7 @@ def test_error_estimate_bounds_the_error_of_an_early_stop(solver):
     assert tight.report.error_estimate < 0.1 * loose.report.error_estimate
 
 
-@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL"])
+@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL", "RAY_GATHER"])
 def test_shot_and_time_limits_stop_cleanly_with_a_warning(solver):
     scene = bright_room(0.95)
     r = bake_scene(scene, BakeSettings(solver=solver, max_shots=40, unshot_threshold=1e-4))
@@ -152,7 +152,7 @@ def test_shot_and_time_limits_stop_cleanly_with_a_warning(solver):
     assert any("limit" in w for w in t.report.warnings)
 
 
-@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL"])
+@pytest.mark.parametrize("solver", ["PROGRESSIVE", "GAUSS_SEIDEL", "RAY_GATHER"])
 def test_progress_is_a_rising_fraction_with_an_eta(solver):
     seen = []
     r = bake_scene(bright_room(0.9), BakeSettings(solver=solver, unshot_threshold=1e-3),

@@ -1,0 +1,167 @@
+"""Relight: a bake's geometry work (hierarchy, Embree scene, direct-light visibility, form
+factors) is kept per scene, and a bake that changes only colours, emission or light strengths
+re-solves with it — the same answer as a bake from scratch, without casting the rays again."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from radiosity_baker.core import BakeSettings
+from radiosity_baker.core import demo_scenes as ds
+from radiosity_baker.core.errors import RadiosityError
+from radiosity_baker.core.pipeline import bake_steps, geometry_key
+from radiosity_baker.core.scene import POINT, Lights
+from radiosity_baker.core.steps import drive
+
+from conftest import corner_radiance, relative_rmse
+
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+def shadow_room(lamp_power=40.0, wall=(0.7, 0.7, 0.7), lamp_radiance=60.0):
+    specs, mats = ds.shadow_room(3, 3)
+    mats = dict(mats, Wall=(wall, (0.0, 0.0, 0.0)), Lamp=((0.0,) * 3, (lamp_radiance,) * 3))
+    light = Lights.concat([dict(names="Bulb", kind=POINT, position=(2.2, 0.8, 1.6),
+                                direction=(0, 0, -1), axis_u=(1, 0, 0), axis_v=(0, 1, 0),
+                                power=(lamp_power, lamp_power * 0.8, lamp_power * 0.5),
+                                radius=0.05, soft_falloff=1.0)])
+    return ds.to_scene(specs, mats, light)
+
+
+def rel(a, b):
+    la, lb = a.reshape(-1, 3) @ LUMINANCE, b.reshape(-1, 3) @ LUMINANCE
+    return float(np.sqrt(np.mean((la - lb) ** 2)) / np.mean(lb))
+
+
+@pytest.mark.parametrize("solver,depth", [("PROGRESSIVE", 0), ("GAUSS_SEIDEL", 0),
+                                          ("RAY_GATHER", 0), ("RAY_GATHER", 1)])
+def test_relight_equals_a_fresh_bake_without_new_rays(solver, depth):
+    # depth 1: the relight keeps the first bake's mesh refinement (split where its direct light
+    # changed fast), a fresh bake refines by the new light, so they agree within 1 %.
+    settings = BakeSettings(solver=solver, element_size=0.3, max_depth=depth)
+    first = drive(bake_steps(shadow_room(), settings, keep_cache=True))
+    try:
+        assert first.cache is not None and not first.report.relit
+        changed = shadow_room(lamp_power=90.0, wall=(0.3, 0.6, 0.3), lamp_radiance=20.0)
+        relit = drive(bake_steps(changed, settings, cache=first.cache))
+        fresh = drive(bake_steps(changed, settings))
+        assert relit.report.relit and not fresh.report.relit
+        assert relit.report.solver == fresh.report.solver == solver
+        # The answer changed (greener walls, other light) and equals the fresh bake's: exactly
+        # for the deterministic gathering solvers; progressive shooting takes its shots in another
+        # order (the cached rows' jitter differs), so within its convergence.
+        assert rel(relit.corner_radiance, first.corner_radiance) > 0.2
+        tol = 1e-9 if solver != "PROGRESSIVE" and depth == 0 else 0.01
+        assert rel(relit.corner_radiance, fresh.corner_radiance) <= tol
+        # Geometry work is not redone: no shadow rays to lights, no form-factor rays (the
+        # progressive solver may compute a row it had no room to cache; here all fit).
+        assert relit.report.rays == 0, relit.report.rays
+        assert fresh.report.rays > 10000
+        assert relit.report.energy["balance_error"] < 1e-3
+    finally:
+        first.cache.close()
+
+
+def test_geometry_key_ignores_colours_and_strengths_only():
+    scene, settings = shadow_room(), BakeSettings()
+    key = geometry_key(scene, settings)
+    assert geometry_key(shadow_room(lamp_power=5.0, wall=(0.1, 0.2, 0.3)), settings) == key
+    assert geometry_key(scene, settings.with_(unshot_threshold=0.05, max_seconds=9.0)) == key
+    moved = replace(scene.lights, position=scene.lights.position + 0.1)
+    assert geometry_key(replace(scene, lights=moved), settings) != key
+    geo = scene.geometry
+    bumped = replace(geo, vertices=geo.vertices + np.array([0.0, 0.0, 1e-4]))
+    assert geometry_key(replace(scene, geometry=bumped), settings) != key
+    assert geometry_key(scene, settings.with_(element_size=0.2)) != key
+    assert geometry_key(scene, settings.with_(visibility_samples=8)) != key
+
+
+def test_a_changed_geometry_is_baked_from_scratch():
+    settings = BakeSettings(solver="RAY_GATHER", element_size=0.3, max_depth=1)
+    first = drive(bake_steps(shadow_room(), settings, keep_cache=True))
+    try:
+        scene = shadow_room()
+        geo = scene.geometry
+        moved = replace(scene, geometry=replace(geo, vertices=geo.vertices * 1.01))
+        again = drive(bake_steps(moved, settings, cache=first.cache, keep_cache=True))
+        assert not again.report.relit and again.report.rays > 10000
+        assert again.cache is not first.cache
+        again.cache.close()
+    finally:
+        first.cache.close()
+
+
+# -- Blender: automatic relight on re-bake, the Relight operator, errors -------------------------
+
+def _office(fresh_blend):
+    import bpy
+    from radiosity_baker.operators import demo
+    specs, mats = ds.office(resolution=2)
+    objects = demo.build_specs(specs, mats)
+    light = bpy.data.lights.new("Lamp", "POINT")
+    light.energy = ds.OFFICE_LAMP["energy"]
+    light.shadow_soft_size = ds.OFFICE_LAMP["radius"]
+    lamp = bpy.data.objects.new("Lamp", light)
+    lamp.location = ds.OFFICE_LAMP["location"]
+    bpy.context.scene.collection.objects.link(lamp)
+    demo.black_world(bpy.context.scene)
+    return objects, lamp
+
+
+def _stack(objects):
+    return np.concatenate([corner_radiance(o) for o in objects
+                           if o.data.color_attributes.get("Radiosity") is not None])
+
+
+def _set_wall_colour(rgb):
+    import bpy
+    node = bpy.data.materials["Wall"].node_tree.nodes["Diffuse BSDF"]
+    node.inputs["Color"].default_value = (*rgb, 1.0)
+
+
+def test_rebake_after_a_colour_change_relights_and_matches_a_fresh_bake(fresh_blend):
+    import radiosity_baker
+    from radiosity_baker.operators import api
+    objects, lamp = _office(fresh_blend)
+    first = radiosity_baker.bake(solver="RAY_GATHER")
+    assert not first.relit and api.relight_cache(fresh_blend) is not None
+    before = _stack(objects)
+    _set_wall_colour((0.2, 0.5, 0.8))
+    lamp.data.energy = 120.0
+    relit = radiosity_baker.bake(solver="RAY_GATHER")             # automatic: only colours changed
+    assert relit.relit and relit.rays == 0
+    ours = _stack(objects)
+    assert relative_rmse(ours, before) > 0.1
+    fresh = radiosity_baker.bake(solver="RAY_GATHER", relight="OFF")
+    assert not fresh.relit
+    assert relative_rmse(ours, _stack(objects)) < 1e-6
+    # The Relight operator does the same (and reports a relight).
+    _set_wall_colour((0.7, 0.7, 0.7))
+    import bpy
+    assert bpy.ops.radiosity.relight(solver="RAY_GATHER") == {"FINISHED"}
+    import json
+    assert json.loads(fresh_blend.radiosity.last_report)["relit"] is True
+
+
+def test_relight_refuses_without_a_matching_bake_and_writes_nothing(fresh_blend):
+    import bpy
+    import radiosity_baker
+    from conftest import blend_hash
+    objects, lamp = _office(fresh_blend)
+    h0 = blend_hash()
+    with pytest.raises(RadiosityError, match="Nothing to relight: bake this scene first"):
+        radiosity_baker.relight()
+    assert blend_hash() == h0
+    assert not bpy.ops.radiosity.relight.poll()
+    radiosity_baker.bake(solver="RAY_GATHER")
+    assert bpy.ops.radiosity.relight.poll()
+    objects[0].location.x += 0.05                                  # the geometry moved
+    bpy.context.view_layer.update()
+    h1 = blend_hash()
+    with pytest.raises(RadiosityError, match="geometry, a light's placement"):
+        radiosity_baker.relight(solver="RAY_GATHER")
+    assert blend_hash() == h1
+    # Bake (automatic mode) sees the change and bakes from scratch; Clear drops the cache.
+    assert not radiosity_baker.bake(solver="RAY_GATHER").relit
+    radiosity_baker.clear()
+    assert not bpy.ops.radiosity.relight.poll()
