@@ -35,14 +35,15 @@ def surface_points(tris, n, rng):
     return p + 1e-4 * nrm
 
 
-def main():
+def raw_throughput(n=2_000_000):
+    """(rays/s of raw embreex occlusion on one thread, of RayCaster.visible on every core) on
+    random segments between the Cornell box's surfaces."""
     rng = np.random.default_rng(0)
     scene = to_scene(cornell_box(), CORNELL_MATERIALS)
     settings = BakeSettings()
     element, patch = auto_sizes(scene, settings)
     h = build_hierarchy(scene, element, patch, depth=settings.max_depth)
     tris, _ = h.grid.triangles()
-    n = 2_000_000
     a, b = surface_points(tris, n, rng), surface_points(tris, n, rng)
 
     from embreex import rtcore_scene
@@ -66,13 +67,20 @@ def main():
     caster.visible(a, b)
     raw_all = n / (time.perf_counter() - t)
     caster.close()
+    return raw1, raw_all, len(tris)
 
+
+def main():
+    n = 2_000_000
+    raw1, raw_all, n_tris = raw_throughput(n)
+    scene = to_scene(cornell_box(), CORNELL_MATERIALS)
+    settings = BakeSettings()
     bake_scene(scene, settings.with_(max_shots=16))        # warm up
     t = time.perf_counter()
     report = bake_scene(scene, settings).report
     wall = time.perf_counter() - t
     print("| what | M rays/s | notes |\n|---|---:|---|")
-    print(f"| embreex, raw occlusion, 1 thread | {raw1 / 1e6:.2f} | {len(tris)} triangles, "
+    print(f"| embreex, raw occlusion, 1 thread | {raw1 / 1e6:.2f} | {n_tris} triangles, "
           f"{n / 1e6:.0f} M random segments between surface points |")
     print(f"| RayCaster.visible, {os.cpu_count()} threads | {raw_all / 1e6:.2f} | the same rays, "
           "float64 in, conversions included |")

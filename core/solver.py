@@ -412,13 +412,15 @@ class _Rows:
         return np.concatenate(recv_all), np.concatenate(elem_all), np.concatenate(val_all)
 
     def ray_openness(self, receivers, rays, seed_salt=17):
-        """(len(receivers),) share of ``rays`` cosine-weighted rays from each receiver that hit a
-        surface's front or leave the scene: low for a receiver enclosed by backs (the floor under
-        a block, the inside of a closed object), which no light can reach."""
+        """Two (len(receivers),) shares of ``rays`` cosine-weighted rays from each receiver: of
+        those that hit a surface's front or leave the scene (low for a receiver enclosed by
+        backs — the floor under a block, the inside of a closed object — which no light can
+        reach), and of those that hit anything (0 for a wall's outer side: nothing to gather)."""
         h = self.h
         n = int(rays)
         rng = np.random.default_rng(self.settings.seed + seed_salt)
         out = np.zeros(len(receivers))
+        hits = np.zeros(len(receivers))
         chunk = max(1, (1 << 20) // n)
         for a in range(0, len(receivers), chunk):
             rr = receivers[a:a + chunk]
@@ -428,7 +430,8 @@ class _Rows:
             face = self.prim_face[np.maximum(prim, 0)]
             back = (prim >= 0) & (np.einsum("ij,ij->i", dirs, h.grid.normal[face]) > 0)
             out[a:a + len(rr)] = 1.0 - back.reshape(len(rr), n).mean(axis=1)
-        return out
+            hits[a:a + len(rr)] = (prim >= 0).reshape(len(rr), n).mean(axis=1)
+        return out, hits
 
     def ray_corner_table(self, receivers, rays, live=None, seed_salt=11):
         """:meth:`ray_table` to the points the rays hit instead of whole elements: each hit
@@ -438,6 +441,7 @@ class _Rows:
 
         Returns
         -------
+        list of (row, col, val), one per chunk of receivers, in order:
         row : (n,) int32 — position in ``receivers`` of the gathering receiver
         col : (n,) int32 — the receiver (an element corner) whose radiance it gathers
         val : (n,) float32 — its weight; sorted by ``row``
@@ -495,14 +499,11 @@ class _Rows:
             return ((key // R).astype(np.int32), (key % R).astype(np.int32),
                     (np.bincount(inv.ravel(), wts[keep]) / n).astype(np.float32))
 
-        # Chunks on both threads (numpy and Embree release the GIL), each with its own stream.
+        # Chunks on both threads (numpy and Embree release the GIL), each with its own stream;
+        # kept as parts (concatenating would hold the table twice at the peak).
         if self.pool is not None and len(starts) > 1:
-            parts = list(self.pool.map(part, starts, rngs))
-        else:
-            parts = [part(a, g) for a, g in zip(starts, rngs)]
-        if not parts:
-            return np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)
-        return tuple(np.concatenate(x) for x in zip(*parts))
+            return list(self.pool.map(part, starts, rngs))
+        return [part(a, g) for a, g in zip(starts, rngs)]
 
     def _mc_table(self, receivers):
         """:meth:`ray_table` with ``16 × visibility_samples`` rays per receiver, as (receiver,
@@ -1370,16 +1371,17 @@ _GATHER_CHUNK = 1 << 22
 
 
 def _table_incident(table, Le, R):
-    """(R, 3) Σ val · Le[col] over a ray table (row, col, val) sorted by row, for radiance Le at
-    its columns (one gather and one segmented sum per chunk, all three bands at once)."""
-    row, col, val = table
+    """(R, 3) Σ val · Le[col] over a ray table — parts (row, col, val), each sorted by row — for
+    radiance Le at its columns (one gather and one segmented sum per chunk, all bands at once)."""
     out = np.zeros((R, 3))
     Le32 = np.ascontiguousarray(Le, dtype=np.float32)
-    for a in range(0, len(row), _GATHER_CHUNK):
-        r = row[a:a + _GATHER_CHUNK]
-        x = Le32[col[a:a + _GATHER_CHUNK]] * val[a:a + _GATHER_CHUNK, None]
-        starts = np.flatnonzero(np.concatenate([[True], r[1:] != r[:-1]]))
-        out[r[starts]] += np.add.reduceat(x, starts, axis=0)
+    for row, col, val in table:
+        for a in range(0, len(row), _GATHER_CHUNK):
+            r = row[a:a + _GATHER_CHUNK]
+            x = Le32[col[a:a + _GATHER_CHUNK]] * val[a:a + _GATHER_CHUNK, None]
+            starts = np.flatnonzero(np.concatenate([[True], r[1:] != r[:-1]]))
+            # Rows are distinct within a call (sorted), so the fancy += adds each once.
+            out[r[starts]] += np.add.reduceat(x, starts, axis=0)
     return out
 
 
@@ -1445,15 +1447,21 @@ def _ray_gathering(ctx, settings):
                                            fraction=0.2, message="emitters"))[rep][cluster]
     if "table" not in saved:
         n_rays = _GATHER_RAYS_PER_SAMPLE * int(settings.visibility_samples)
-        openness = yield from in_background(rows.ray_openness, rep, _OPENNESS_RAYS, fraction=0.2,
-                                            message="casting gather rays")
+        openness, hits = yield from in_background(rows.ray_openness, rep, _OPENNESS_RAYS,
+                                                  fraction=0.2, message="casting gather rays")
         # Enclosed: most rays meet backs (under a block, inside a closed object; from in there the
         # floor under the block is a front, so "any front" would leak light in through it).
         live = (openness > 0.5)[cluster]
-        saved["table"] = yield from in_background(rows.ray_corner_table, rep, n_rays, live,
-                                                  fraction=0.2, message="casting gather rays")
-        yield Step(0.5, f"{len(saved['table'][0]) / 1e6:.1f} M form factors from "
-                   f"{len(rep) * n_rays / 1e6:.0f} M rays", preview=lambda: np.maximum(ctx.L0, 0.0))
+        # Receivers whose probes all left the scene (a wall's outer side, a floor's underside)
+        # have nothing to gather: no table rows for them.
+        gatherers = np.flatnonzero(hits > 0)
+        parts = yield from in_background(rows.ray_corner_table, rep[gatherers], n_rays,
+                                         live, fraction=0.2, message="casting gather rays")
+        saved["table"] = [(gatherers[row].astype(np.int32), col, val) for row, col, val in parts]
+        del parts
+        yield Step(0.5, f"{sum(len(p[2]) for p in saved['table']) / 1e6:.1f} M form factors from "
+                   f"{len(gatherers) * n_rays / 1e6:.0f} M rays",
+                   preview=lambda: np.maximum(ctx.L0, 0.0))
     table = saved["table"]
     rows.seconds += time.perf_counter() - t0
     rows.computed += len(todo)

@@ -15,7 +15,18 @@ def new_material(name, reflectance, emission=(0.0, 0.0, 0.0), strength=1.0):
     tree = mat.node_tree
     tree.nodes.clear()
     out = tree.nodes.new("ShaderNodeOutputMaterial")
-    if max(emission) > 0:
+    if max(emission) > 0 and max(reflectance) > 0:
+        # Emits and reflects (the furnace box): Diffuse + Emission through an Add Shader.
+        add = tree.nodes.new("ShaderNodeAddShader")
+        em = tree.nodes.new("ShaderNodeEmission")
+        em.inputs["Color"].default_value = (*emission, 1.0)
+        em.inputs["Strength"].default_value = strength
+        diffuse = tree.nodes.new("ShaderNodeBsdfDiffuse")
+        diffuse.inputs["Color"].default_value = (*reflectance, 1.0)
+        tree.links.new(diffuse.outputs["BSDF"], add.inputs[0])
+        tree.links.new(em.outputs["Emission"], add.inputs[1])
+        tree.links.new(add.outputs["Shader"], out.inputs["Surface"])
+    elif max(emission) > 0:
         node = tree.nodes.new("ShaderNodeEmission")
         node.inputs["Color"].default_value = (*emission, 1.0)
         node.inputs["Strength"].default_value = strength

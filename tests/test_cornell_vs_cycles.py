@@ -16,6 +16,7 @@ pytestmark = pytest.mark.cycles
 
 
 def test_cornell_box_matches_cycles_256spp(fresh_blend):
+    # Both the default solver and RAY_GATHER, against one reference bake.
     import radiosity_baker
     from radiosity_baker.operators import demo
 
@@ -31,3 +32,12 @@ def test_cornell_box_matches_cycles_256spp(fresh_blend):
     print(f"Cornell: luminance relative RMSE {err:.4f}; per object {per_object}; {report.summary()}")
     assert report.unshot_fraction <= 0.01
     assert err <= 0.05, per_object
+    # The ray-gathering solver (the large scenes' one) against the same reference.
+    rg = radiosity_baker.bake(solver="RAY_GATHER")
+    ours = {o.name: corner_radiance(o) for o in objects}
+    a = np.concatenate([ours[n] for n in names])
+    err_rg = relative_rmse(a, b)
+    per_object = {n: round(relative_rmse(ours[n], ref[n]), 4) for n in names}
+    print(f"Cornell, ray gather: {err_rg:.4f}; per object {per_object}; {rg.summary()}")
+    assert rg.solver == "RAY_GATHER" and rg.unshot_fraction <= 0.01
+    assert err_rg <= 0.05, per_object

@@ -165,3 +165,39 @@ def test_relight_refuses_without_a_matching_bake_and_writes_nothing(fresh_blend)
     assert not radiosity_baker.bake(solver="RAY_GATHER").relit
     radiosity_baker.clear()
     assert not bpy.ops.radiosity.relight.poll()
+
+
+def test_auto_ray_gathers_the_floor_plan():
+    # 20 rooms, 112 000 triangles: AUTO picks ray gathering (shooting would be quadratic).
+    from radiosity_baker.core.hierarchy import build_hierarchy
+    from radiosity_baker.core.pipeline import auto_sizes
+    from radiosity_baker.core.scene import validate
+    from radiosity_baker.core.solver import choose_solver, matrix_bytes
+    specs, mats = ds.floor_plan()
+    scene, _ = validate(ds.to_scene(specs, mats))
+    assert len(scene.geometry.faces) > 100_000
+    settings = BakeSettings()
+    h = build_hierarchy(scene, *auto_sizes(scene, settings), depth=settings.max_depth)
+    assert matrix_bytes(h) > settings.matrix_budget_mb * 2 ** 20
+    assert choose_solver(h, settings) == "RAY_GATHER"
+
+
+def test_ray_gather_table_grows_linearly_with_the_scene():
+    # At most 4 entries (a hit's element corners) per ray from each receiver cluster that has
+    # something to gather, and the same per room whether the plan has 1 room or 3.
+    per_room = []
+    for rooms in ((1, 1), (1, 3)):
+        scene = ds.to_scene(*ds.floor_plan(rooms=rooms, cell=0.5))
+        settings = BakeSettings(solver="RAY_GATHER", visibility_samples=4)
+        r = drive(bake_steps(scene, settings, keep_cache=True))
+        try:
+            parts = r.cache.rows.saved["ray_gather"]["table"]
+            row = np.concatenate([p[0] for p in parts])
+            val = np.concatenate([p[2] for p in parts])
+            rep, _ = r.cache.rows.saved["ray_gather"]["clusters"]
+            assert len(val) <= 4 * 64 * len(np.unique(row))
+            assert len(np.unique(row)) < len(rep)        # outer sides gather nothing
+            per_room.append(len(val) / (rooms[0] * rooms[1]))
+        finally:
+            r.cache.close()
+    assert per_room[1] < 1.3 * per_room[0], per_room
