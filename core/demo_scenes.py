@@ -312,9 +312,10 @@ OFFICE_MATERIALS: Dict[str, Tuple[tuple, tuple]] = {
 }
 
 
-def _furniture(x, y, res, detail=1.0):
-    """A table with four legs, two chairs, a shelf and a floor lamp's pole for a room whose
-    lower corner is (x, y); returns specs (object names without the room prefix)."""
+def _furniture(x, y, res, detail=1.0, shade="tube"):
+    """A table with four legs, two chairs, a shelf and a floor lamp (pole and shade: an open
+    ``"tube"`` around the bulb, or a closed ``"globe"`` without one) for a room whose lower
+    corner is (x, y); returns specs (object names without the room prefix)."""
     o = np.array([x, y, 0.0])
     out = [box_mesh("Table", o + (1.6, 1.5, 0.72), o + (3.2, 2.4, 0.76), "Wood", res)]
     for i, (lx, ly) in enumerate([(1.65, 1.55), (3.11, 1.55), (1.65, 2.31), (3.11, 2.31)]):
@@ -328,31 +329,39 @@ def _furniture(x, y, res, detail=1.0):
                             "Blue", res))
     out.append(box_mesh("Shelf", o + (0.1, 3.45, 0.0), o + (1.5, 3.85, 1.9), "Wood", res,
                         open_bottom=True))
-    v, f = tube((x + 4.4, y + 0.5), 0.025, 0.0, 1.5, segments=max(6, int(12 * detail)), rings=4)
+    v, f = tube((x + 4.4, y + 0.5), 0.025, 0.0, 1.45, segments=max(6, int(12 * detail)), rings=4)
     out.append(MeshSpec("LampPole", v + 0.0, f, "Metal"))
-    out.append(uv_sphere("LampShade", (x + 4.4, y + 0.5, 1.62), 0.12, "Wall",
-                         segments=max(8, int(24 * detail)), rings=max(4, int(12 * detail))))
+    if shade == "tube":
+        v, f = tube((x + 4.4, y + 0.5), 0.16, 1.5, 1.75, segments=max(8, int(24 * detail)), rings=2)
+        out.append(MeshSpec("LampShade", v, f, "Wall"))
+    else:
+        out.append(uv_sphere("LampShade", (x + 4.4, y + 0.5, 1.62), 0.12, "Wall",
+                             segments=max(8, int(24 * detail)), rings=max(4, int(12 * detail))))
     return out
 
 
 def _luminaires(x, y, size, z):
-    """Two 1.2 × 0.3 m ceiling panels facing down, 2 cm under the ceiling at height z."""
+    """Two 1.2 × 0.3 m ceiling luminaires: a 5 cm housing 1 cm under the ceiling at height z,
+    its open bottom closed by an emitting panel facing down."""
     out = []
     for i, cy in enumerate((size[1] * 0.3, size[1] * 0.7)):
         cx = size[0] / 2
-        c = [(x + cx - 0.6, y + cy - 0.15, z), (x + cx - 0.6, y + cy + 0.15, z),
-             (x + cx + 0.6, y + cy + 0.15, z), (x + cx + 0.6, y + cy - 0.15, z)]
+        lo, hi = (x + cx - 0.6, y + cy - 0.15, z - 0.06), (x + cx + 0.6, y + cy + 0.15, z - 0.01)
+        out.append(box_mesh(f"Housing{i}", lo, hi, "Metal", 1, open_bottom=True))
+        c = [(lo[0], lo[1], lo[2]), (lo[0], hi[1], lo[2]), (hi[0], hi[1], lo[2]), (hi[0], lo[1], lo[2])]
         out.append(MeshSpec(f"Luminaire{i}", np.array(c), np.array([[0, 1, 2, 3]]), "Luminaire"))
     return out
 
 
-#: Where :func:`office` puts its floor lamp's bulb (a Blender point light), and its power.
+#: Where :func:`office` puts its floor lamp's bulb (a Blender point light, inside the open
+#: shade), and its power.
 OFFICE_LAMP = {"location": (4.4, 0.5, 1.62), "energy": 40.0, "radius": 0.05}
 
 
 def office(resolution=4):
     """An office, 5 × 4 × 2.8 m: a table with chairs, a shelf, a floor lamp (its bulb is a Blender
-    point light, :data:`OFFICE_LAMP`) and two ceiling luminaires (emitting panels). Walls are
+    point light, :data:`OFFICE_LAMP`, in an open tube shade) and two ceiling luminaires (emitting
+    panels under housings). Walls are
     ``resolution``-per-metre grids. Returns (specs, materials)."""
     size = (5.0, 4.0, 2.8)
     walls = room_walls(size)
@@ -364,7 +373,7 @@ def office(resolution=4):
         mat = "Floor" if name == "Floor" else "Ceiling" if name == "Ceiling" else "Wall"
         specs.append(MeshSpec(name, *grid_quad(c, nu, nv), mat))
     specs += _furniture(0.0, 0.0, max(1, resolution // 2))
-    specs += _luminaires(0.0, 0.0, size, size[2] - 0.02)
+    specs += _luminaires(0.0, 0.0, size, size[2])
     return specs, OFFICE_MATERIALS
 
 
@@ -431,7 +440,7 @@ def floor_plan(rooms=(5, 4), room_size=(5.0, 4.0, 3.0), cell=0.18, furniture_det
                 specs.append(_wall_with_door(p + "WallXOut", (x + sx, y + sy), (x + sx, y), sz,
                                              cell, None, "Wall"))
             specs += [_translated(s, (0, 0, 0), p + s.name)
-                      for s in _furniture(x, y, 4, furniture_detail)]
+                      for s in _furniture(x, y, 4, furniture_detail, shade="globe")]
             specs += [_translated(s, (0, 0, 0), p + s.name)
-                      for s in _luminaires(x, y, room_size, sz - 0.02)]
+                      for s in _luminaires(x, y, room_size, sz)]
     return [triangulated(s) for s in specs], OFFICE_MATERIALS

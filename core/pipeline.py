@@ -329,8 +329,9 @@ def geometry_key(scene: Scene, settings: BakeSettings) -> str:
         arr = np.ascontiguousarray(a)
         digest.update(str(arr.shape).encode() + arr.dtype.str.encode())
         digest.update(arr.tobytes())
-    # Materials: only which ones transmit or emit, not how much (both change the solve's paths
-    # the same way a colour does, so they need no new geometry work: recorded for clarity).
+    # Material colours, emission and transmission are left out: the solve reads them from the
+    # scene, and nothing geometric depends on them (rows for newly emitting patches are made
+    # when first needed).
     lights = scene.lights
     for name in sorted(lights.__dataclass_fields__):
         if name in _LIGHT_FREE:

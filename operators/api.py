@@ -138,6 +138,9 @@ class BakeJob:
         self.groups = (adapter.plan_lightmaps(self.export, settings, out["lightmap_uv"],
                                               out["lightmap_shared"]) if self.lightmaps else [])
         self.preview_attribute = out["attribute_name"] if self.attributes else PREVIEW_ATTRIBUTE
+        if self.refined and out["relight"] == "ONLY":
+            raise RadiosityError("Relight works for colour-attribute and lightmap outputs: a "
+                                 "refined copy is refined by the light itself, so bake it again")
         self.cache = None if out["relight"] == "OFF" else _CACHES.get(self.ctx.scene.name_full)
         if self.cache is not None and not self.cache.matches(self.export.scene, settings):
             if out["relight"] == "ONLY":

@@ -144,14 +144,18 @@ def test_both_places_draw_the_same_panels(fresh_blend, cornell_report):
         assert render == sidebar and set(render) == {"", "_quality", "_lightmap", "_solver"}
 
 
-def test_bake_clear_and_the_four_preset_buttons(fresh_blend):
+def test_bake_relight_clear_and_the_four_preset_buttons(fresh_blend):
     from radiosity_baker.core.settings import PRESETS
     drawn = draw_all(fresh_blend)
     for place in ("RADIOSITY_PT_render", "RADIOSITY_PT_sidebar"):
         ops = list(drawn[place].walk(Operator))
-        assert [o.idname for o in ops[:2]] == ["radiosity.bake", "radiosity.clear"]
+        assert [o.idname for o in ops[:3]] == ["radiosity.bake", "radiosity.relight",
+                                               "radiosity.clear"]
         assert ops[0].label == "Bake Radiosity" and ops[0].icon != "NONE"
-        assert ops[1].label == "" and ops[1].icon == "X"      # icon only: the tooltip says it
+        # Icons only: the tooltips say what they do.
+        assert ops[1].label == "" and ops[1].icon == "FILE_REFRESH"
+        assert ops[2].label == "" and ops[2].icon == "X"
+        assert "colours" in bpy.types.RADIOSITY_OT_relight.__doc__
         presets = [o for o in ops if o.idname == "radiosity.preset"]
         assert [o.properties.values.get("preset") for o in presets] == list(PRESETS)
         assert [o.label for o in presets] == [label for label, _, _ in PRESETS.values()]
