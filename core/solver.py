@@ -441,10 +441,12 @@ class _Rows:
 
         Returns
         -------
-        list of (row, col, val), one per chunk of receivers, in order:
-        row : (n,) int32 — position in ``receivers`` of the gathering receiver
-        col : (n,) int32 — the receiver (an element corner) whose radiance it gathers
-        val : (n,) float32 — its weight; sorted by ``row``
+        list of (row, start, col, val), one per chunk of receivers, in order (CSR: entries
+        ``start[i]`` up to the next start belong to ``row[i]``):
+        row : (k,) int32 — positions in ``receivers`` of the gathering receivers
+        start : (k,) int64 — their first entries
+        col : (n,) int32 — the receiver (an element corner) whose radiance an entry gathers
+        val : (n,) float32 — its weight
 
         ``live`` (R,) bool: corners light can reach. A hit spreads its weight over the corners of
         its element on the gathering receiver's side (when it has any): seen from the room, the
@@ -496,7 +498,9 @@ class _Rows:
             keep = (col >= 0) & (wts > 0)
             pos = np.repeat((hit // n + a)[:, None], 4, axis=1)[keep].astype(np.int64)
             key, inv = np.unique(pos * R + col[keep], return_inverse=True)
-            return ((key // R).astype(np.int32), (key % R).astype(np.int32),
+            row = key // R
+            start = np.flatnonzero(np.concatenate([[True], row[1:] != row[:-1]]))
+            return (row[start].astype(np.int32), start, (key % R).astype(np.int32),
                     (np.bincount(inv.ravel(), wts[keep]) / n).astype(np.float32))
 
         # Chunks on both threads (numpy and Embree release the GIL), each with its own stream;
@@ -1366,22 +1370,16 @@ def _gathering(ctx, settings, jacobi):
 _GATHER_RAYS_PER_SAMPLE = 16
 #: Rays per receiver cluster that tell enclosed receivers (no ray reaches a front) from open ones.
 _OPENNESS_RAYS = 16
-#: Table entries whose gathers one numpy pass does (memory: ~30 bytes each).
-_GATHER_CHUNK = 1 << 22
 
 
 def _table_incident(table, Le, R):
-    """(R, 3) Σ val · Le[col] over a ray table — parts (row, col, val), each sorted by row — for
-    radiance Le at its columns (one gather and one segmented sum per chunk, all bands at once)."""
+    """(R, 3) Σ val · Le[col] over a ray table — CSR parts (row, start, col, val) — for radiance
+    Le at its columns: one gather and one segmented sum per part, all three bands at once."""
     out = np.zeros((R, 3))
     Le32 = np.ascontiguousarray(Le, dtype=np.float32)
-    for row, col, val in table:
-        for a in range(0, len(row), _GATHER_CHUNK):
-            r = row[a:a + _GATHER_CHUNK]
-            x = Le32[col[a:a + _GATHER_CHUNK]] * val[a:a + _GATHER_CHUNK, None]
-            starts = np.flatnonzero(np.concatenate([[True], r[1:] != r[:-1]]))
-            # Rows are distinct within a call (sorted), so the fancy += adds each once.
-            out[r[starts]] += np.add.reduceat(x, starts, axis=0)
+    for row, start, col, val in table:
+        if len(row):
+            out[row] += np.add.reduceat(Le32[col] * val[:, None], start, axis=0)
     return out
 
 
@@ -1457,9 +1455,10 @@ def _ray_gathering(ctx, settings):
         gatherers = np.flatnonzero(hits > 0)
         parts = yield from in_background(rows.ray_corner_table, rep[gatherers], n_rays,
                                          live, fraction=0.2, message="casting gather rays")
-        saved["table"] = [(gatherers[row].astype(np.int32), col, val) for row, col, val in parts]
+        saved["table"] = [(gatherers[row].astype(np.int32), start, col, val)
+                          for row, start, col, val in parts]
         del parts
-        yield Step(0.5, f"{sum(len(p[2]) for p in saved['table']) / 1e6:.1f} M form factors from "
+        yield Step(0.5, f"{sum(len(p[3]) for p in saved['table']) / 1e6:.1f} M form factors from "
                    f"{len(gatherers) * n_rays / 1e6:.0f} M rays",
                    preview=lambda: np.maximum(ctx.L0, 0.0))
     table = saved["table"]

@@ -123,22 +123,24 @@ def test_rebake_after_a_colour_change_relights_and_matches_a_fresh_bake(fresh_bl
     import radiosity_baker
     from radiosity_baker.operators import api
     objects, lamp = _office(fresh_blend)
-    first = radiosity_baker.bake(solver="RAY_GATHER")
+    # Split Depth 0: the relight keeps the first bake's refinement, a fresh bake refines by the
+    # new light; without refinement the two must agree exactly.
+    first = radiosity_baker.bake(solver="RAY_GATHER", max_depth=0)
     assert not first.relit and api.relight_cache(fresh_blend) is not None
     before = _stack(objects)
     _set_wall_colour((0.2, 0.5, 0.8))
     lamp.data.energy = 120.0
-    relit = radiosity_baker.bake(solver="RAY_GATHER")             # automatic: only colours changed
+    relit = radiosity_baker.bake(solver="RAY_GATHER", max_depth=0)   # automatic: colours changed
     assert relit.relit and relit.rays == 0
     ours = _stack(objects)
     assert relative_rmse(ours, before) > 0.1
-    fresh = radiosity_baker.bake(solver="RAY_GATHER", relight="OFF")
+    fresh = radiosity_baker.bake(solver="RAY_GATHER", max_depth=0, relight="OFF")
     assert not fresh.relit
     assert relative_rmse(ours, _stack(objects)) < 1e-6
     # The Relight operator does the same (and reports a relight).
     _set_wall_colour((0.7, 0.7, 0.7))
     import bpy
-    assert bpy.ops.radiosity.relight(solver="RAY_GATHER") == {"FINISHED"}
+    assert bpy.ops.radiosity.relight(solver="RAY_GATHER", max_depth=0) == {"FINISHED"}
     import json
     assert json.loads(fresh_blend.radiosity.last_report)["relit"] is True
 
@@ -192,8 +194,9 @@ def test_ray_gather_table_grows_linearly_with_the_scene():
         r = drive(bake_steps(scene, settings, keep_cache=True))
         try:
             parts = r.cache.rows.saved["ray_gather"]["table"]
-            row = np.concatenate([p[0] for p in parts])
-            val = np.concatenate([p[2] for p in parts])
+            row = np.concatenate([np.repeat(p[0], np.diff(np.append(p[1], len(p[3]))))
+                                  for p in parts])
+            val = np.concatenate([p[3] for p in parts])
             rep, _ = r.cache.rows.saved["ray_gather"]["clusters"]
             assert len(val) <= 4 * 64 * len(np.unique(row))
             assert len(np.unique(row)) < len(rep)        # outer sides gather nothing
