@@ -43,9 +43,10 @@ def stack(values, objects):
 
 
 def cycles_vertex_bake_seconds(objects, spp):
-    """Wall time of Cycles' own COMBINED bake to colour attributes (triangulated copies)."""
+    """Wall time of Cycles' own COMBINED bake to colour attributes (triangulated copies), with
+    the oracle's unbiased settings (no adaptive sampling: it would stop the bake early)."""
     sc = bpy.context.scene
-    sc.cycles.samples = spp
+    cycles_oracle.cycles_settings(sc, spp)
     copies = []
     for o in objects:
         mesh = cycles_oracle._triangulated(o)

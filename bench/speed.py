@@ -46,13 +46,16 @@ from bench.plot import loglog_panels  # noqa: E402
 
 CACHE = os.path.join(HERE, ".cache")
 
-#: Our settings on the curve: (label, keyword arguments of radiosity_baker.bake).
+#: Our settings on the curve: (label, keyword arguments of radiosity_baker.bake). Every run
+#: shows each face's normal side (``side_output="FRONT"``), as Cycles' bake does: the default
+#: *Auto* would show the inside of the office's lamp shade, lit at point-blank range.
+_FRONT = dict(side_output="FRONT")
 OURS = [
-    ("ray gather, 4 samples", dict(solver="RAY_GATHER", visibility_samples=4)),
-    ("ray gather, 16 samples", dict(solver="RAY_GATHER")),
-    ("ray gather, 64 samples", dict(solver="RAY_GATHER", visibility_samples=64)),
-    ("progressive", dict(solver="PROGRESSIVE")),
-    ("default (AUTO)", dict()),
+    ("ray gather, 4 samples", dict(solver="RAY_GATHER", visibility_samples=4, **_FRONT)),
+    ("ray gather, 16 samples", dict(solver="RAY_GATHER", **_FRONT)),
+    ("ray gather, 64 samples", dict(solver="RAY_GATHER", visibility_samples=64, **_FRONT)),
+    ("progressive", dict(solver="PROGRESSIVE", **_FRONT)),
+    ("default solver (AUTO)", dict(**_FRONT)),
 ]
 
 

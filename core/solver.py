@@ -1408,9 +1408,11 @@ def _ray_gathering(ctx, settings):
 
     1. Emitting patches shoot once with the analytic hybrid rows (their light arrives sharp, with
        its shadows), added to the Blender lights' direct light.
-    2. Every receiver casts ``16 × visibility_samples`` cosine-weighted rays once (one batched
-       Embree pass); the share that first hits element e is F_r→e — a sparse table of the
-       receivers' form factors, colour-free like every row.
+    2. Every receiver cluster (receivers sharing a point and normal) that has something to
+       gather casts ``16 × visibility_samples`` cosine-weighted rays once (batched Embree passes
+       on both threads); each hit adds 1/rays × its interpolation weights on the corners of the
+       element it lands in (:meth:`_Rows.ray_corner_table`) — a sparse table of the receivers'
+       form factors to the corners' radiance, colour-free like every row.
     3. Jacobi sweeps of the reflected light L_r = B + S(K L_r) through that table (emission
        excluded: step 1 carried it), with the ambient estimate as a coarse correction, until the
        residual (the unshot power) falls below ``settings.unshot_threshold``.
