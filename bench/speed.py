@@ -18,7 +18,8 @@ Every time below is measured in this run on this machine; only the references ar
 - **Our time**: ``radiosity_baker.bake()`` from the Blender scene to written colour attributes
   (export, hierarchy, solve, write).
 - **Peak memory**: the process's resident memory above what it held before the run (sampled
-  every 5 ms).
+  every 5 ms). Cycles reuses the memory its earlier bakes in the process allocated, so its
+  figures after the first read near 0; ours are what a bake adds to a Blender session.
 - **Speed-up at equal error**: each curve's time at the error (log-log interpolation between
   its points), Cycles' over ours, at 2 % and 1 % corrected error.
 """

@@ -59,13 +59,10 @@ def _view3d_spaces(context):
     return [(area, area.spaces.active) for area in screen.areas if area.type == "VIEW_3D"]
 
 
-class RADIOSITY_OT_bake(bpy.types.Operator):
-    """Bake diffuse global illumination into color attributes or lightmaps with the radiosity method (Esc cancels)"""
+class _BakeOperator:
+    """What Bake and Relight share (a plain mixin: Blender must not see one registered operator
+    class subclass another, it loses the first one's Python class)."""
 
-    bl_idname = "radiosity.bake"
-    bl_label = "Bake Radiosity"
-    bl_options = {"REGISTER", "UNDO"}
-    __annotations__ = _operator_props()
     #: Reuse the last bake's geometry work when only colours and strengths changed.
     _relight = "AUTO"
 
@@ -239,7 +236,17 @@ class RADIOSITY_OT_bake(bpy.types.Operator):
             area.tag_redraw()
 
 
-class RADIOSITY_OT_relight(RADIOSITY_OT_bake):
+class RADIOSITY_OT_bake(_BakeOperator, bpy.types.Operator):
+    """Bake diffuse global illumination into color attributes or lightmaps with the radiosity method (Esc cancels)"""
+
+    bl_idname = "radiosity.bake"
+    bl_label = "Bake Radiosity"
+    bl_options = {"REGISTER", "UNDO"}
+    __annotations__ = _operator_props()
+    _relight = "AUTO"
+
+
+class RADIOSITY_OT_relight(_BakeOperator, bpy.types.Operator):
     """Re-solve the last bake with the current material colours, emission and light strengths, reusing its geometry, visibility and form factors (well under a second for a room)"""
 
     bl_idname = "radiosity.relight"
