@@ -1366,6 +1366,9 @@ def _gathering(ctx, settings, jacobi):
                       solver="JACOBI" if jacobi else "GAUSS_SEIDEL", shots=0, steps=sweeps)
 
 
+#: RAY_GATHER shoots at most this many emitting patches with analytic rows; with more, every
+#: emitter's light is gathered through the ray table (exact in a furnace, noisier for a lamp).
+ANALYTIC_EMITTERS = 1024
 #: Cosine-weighted rays per receiver for RAY_GATHER's table, per visibility sample.
 _GATHER_RAYS_PER_SAMPLE = 16
 #: Rays per receiver cluster that tell enclosed receivers (no ray reaches a front) from open ones.
@@ -1428,6 +1431,13 @@ def _ray_gathering(ctx, settings):
         saved["clusters"] = receiver_clusters(h)
     rep, cluster = saved["clusters"]
     emitters = np.flatnonzero(h.patch_emission.max(axis=1) > 0)
+    emission = h.receiver_emission
+    # Past a few hundred emitting patches (an emissive furnace, a glowing wall of many faces)
+    # analytic rows for each would be quadratic again: then the table gathers the emission too.
+    table_emission = np.zeros_like(emission)
+    if len(emitters) > ANALYTIC_EMITTERS:
+        emitters = emitters[:0]
+        table_emission = emission
     corner_em = h.patch_emission[h.element_patch][:, None, :] * valid
     reachable = ctx.lit | (h.receiver_emission.max(axis=1) > 0)
     inc_em = np.zeros((R, 3))
@@ -1470,8 +1480,13 @@ def _ray_gathering(ctx, settings):
     def incident(Lr):
         return _table_incident(table, Lr, len(rep))[cluster]
 
-    emission = h.receiver_emission
     B = ctx.L0 - emission + _scatter(h, inc_em, twin)      # reflected light without the table
+    K_emission = None
+    if table_emission.any():
+        # The emission the table carries (no emitter shot analytically), gathered once.
+        K_emission = incident(table_emission)
+        B = B + _scatter(h, K_emission, twin)
+        inc_em = inc_em + K_emission
     Lr = B.copy()
 
     def residual(Lr):
@@ -1485,7 +1500,6 @@ def _ray_gathering(ctx, settings):
     max_sweeps = max(1, settings.max_shots // max(min(h.n_patches, 1000), 1))
     K_unit = None
     sweeps = 0
-    t_solve = time.perf_counter()
     while True:
         L = emission + Lr
         unshot_abs = ctx.rw @ np.abs(res)
@@ -1517,7 +1531,7 @@ def _ray_gathering(ctx, settings):
                 Lr, KL, res = Lr + corr, KL_c, res_c
         frac = 0.5 + 0.5 * _progress_fraction(left, max(kept, 1e-300), settings.unshot_threshold)
         yield Step(frac, f"sweep {sweeps}, unshot {min(left / max(kept, 1e-300), 1.0):.2%}"
-                   + _eta(t_solve, (frac - 0.5) * 2), unshot_fraction=left / max(kept, 1e-300),
+                   + _eta(t_start, frac), unshot_fraction=left / max(kept, 1e-300),
                    preview=lambda: np.maximum(emission + Lr + res, 0.0))
     KL_all = inc_em + KL
     absorbed = float((ctx.rw @ (KL_all * (1 - ctx.albedo))) @ LUMINANCE)

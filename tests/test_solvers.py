@@ -176,3 +176,15 @@ def test_report_carries_the_convergence_figures():
     for stage in ("hierarchy", "embree", "direct", "form_factors", "solve", "output"):
         assert stage in d["seconds"]
     assert 0 < d["error_estimate"] < 0.05
+
+
+def test_ray_gather_carries_many_emitters_through_its_table(monkeypatch):
+    # Past ANALYTIC_EMITTERS emitting patches RAY_GATHER gathers the emission through its ray
+    # table instead of shooting each analytically (which would be quadratic): still the furnace
+    # value, and the books still balance.
+    from radiosity_baker.core import solver
+    monkeypatch.setattr(solver, "ANALYTIC_EMITTERS", 0)
+    r = bake_scene(furnace(0.5), BakeSettings(solver="RAY_GATHER", unshot_threshold=2e-4))
+    assert r.report.shots == 0                       # no emitter shot analytically
+    assert np.abs(inner_corners(r) * 0.5 - 1).max() < 1e-3
+    assert r.report.energy["balance_error"] < 1e-3

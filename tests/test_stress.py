@@ -659,8 +659,10 @@ def test_hundred_thousand_elements_first_shot_matches_the_closed_form():
     # 103 680 elements (per side) and one shot, the lamp's: no ambient term, so every floor
     # point shows ρ·Le·F(point → 1 cm lamp) exactly (B-3 superposed; measured 2e-5; 1e-3).
     t0 = time.perf_counter()
+    # Progressive shooting (AUTO would ray-gather a scene this size): the test is its first shot.
     result = bake_scene(_fine_room(0.005), BakeSettings(element_size=FINE, patch_size=0.5,
-                                                        max_shots=1, ambient=False, max_seconds=60))
+                                                        max_shots=1, ambient=False, max_seconds=60,
+                                                        solver="PROGRESSIVE"))
     seconds = time.perf_counter() - t0
     print(f"100k elements, first shot: {seconds:.1f} s, {result.report.summary()}")
     assert result.hierarchy.n_elements // 2 >= 100_000
@@ -679,7 +681,8 @@ def test_hundred_thousand_element_furnace_stops_at_its_time_limit_with_the_furna
     limit = 5.0
     t0 = time.perf_counter()
     result = bake_scene(furnace(resolution=1), BakeSettings(element_size=1 / 130, patch_size=1 / 65,
-                                                             max_seconds=limit, max_shots=100_000))
+                                                             max_seconds=limit, max_shots=100_000,
+                                                             solver="PROGRESSIVE"))
     seconds = time.perf_counter() - t0
     print(f"100k-element furnace, time limit {limit} s: {seconds:.1f} s, {result.report.summary()}")
     assert result.hierarchy.n_elements // 2 >= 100_000
