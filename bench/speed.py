@@ -77,15 +77,7 @@ def cornell():
 
 def office():
     _fresh()
-    specs, mats = ds.office()
-    objects = demo.build_specs(specs, mats)
-    light = bpy.data.lights.new("Lamp", "POINT")
-    light.energy = ds.OFFICE_LAMP["energy"]
-    light.shadow_soft_size = ds.OFFICE_LAMP["radius"]
-    lamp = bpy.data.objects.new("Lamp", light)
-    lamp.location = ds.OFFICE_LAMP["location"]
-    bpy.context.scene.collection.objects.link(lamp)
-    return objects
+    return demo.office_objects()[0]
 
 
 def boxes():

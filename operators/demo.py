@@ -125,6 +125,19 @@ def lightmap_room_scene():
     return objects
 
 
+def office_objects(resolution=4):
+    """Add the office of :func:`core.demo_scenes.office` to the current file, its floor lamp's
+    bulb as a Blender point light: returns (mesh objects, lamp object)."""
+    objects = build_specs(*demo_scenes.office(resolution))
+    light = bpy.data.lights.new("Lamp", "POINT")
+    light.energy = demo_scenes.OFFICE_LAMP["energy"]
+    light.shadow_soft_size = demo_scenes.OFFICE_LAMP["radius"]
+    lamp = bpy.data.objects.new("Lamp", light)
+    lamp.location = demo_scenes.OFFICE_LAMP["location"]
+    bpy.context.scene.collection.objects.link(lamp)
+    return objects, lamp
+
+
 DEMOS = {"cornell": cornell_scene, "lightmap-room": lightmap_room_scene}
 
 

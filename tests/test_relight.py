@@ -96,14 +96,7 @@ def test_a_changed_geometry_is_baked_from_scratch():
 def _office(fresh_blend):
     import bpy
     from radiosity_baker.operators import demo
-    specs, mats = ds.office(resolution=2)
-    objects = demo.build_specs(specs, mats)
-    light = bpy.data.lights.new("Lamp", "POINT")
-    light.energy = ds.OFFICE_LAMP["energy"]
-    light.shadow_soft_size = ds.OFFICE_LAMP["radius"]
-    lamp = bpy.data.objects.new("Lamp", light)
-    lamp.location = ds.OFFICE_LAMP["location"]
-    bpy.context.scene.collection.objects.link(lamp)
+    objects, lamp = demo.office_objects(resolution=2)
     demo.black_world(bpy.context.scene)
     return objects, lamp
 
