@@ -246,6 +246,10 @@ class _Rows:
         ratio = (h.patch_size / h.patch_size_target) ** 2
         self.samples = np.clip(np.round(settings.visibility_samples * ratio), 1,
                                settings.visibility_samples).astype(np.int64)
+        # Emitting patches carry the direct light and its sharp shadows: a small bright one is
+        # not sampled less for being small, and it sets its shadows with the light samples.
+        self.emitter = h.patch_emission.max(axis=1) > 0
+        self.samples[self.emitter] = max(settings.visibility_samples, settings.light_samples)
 
     def reset_counts(self):
         """Start a solve's statistics (rows computed, their time, rays skipped) from zero."""
@@ -715,7 +719,16 @@ class _Rows:
         p_hits = np.bincount(pair, hits, minlength=len(far))
         p_rays = np.bincount(pair, n_rays, minlength=len(far))
         k_more = np.maximum(2, -(-k_full[s_loc[far]] // np.maximum(counts, 1)))
-        partial = (p_hits > 0) & (p_hits < p_rays) & (k_full[s_loc[far]] > counts)
+        # A pair whose probe rays all agree is taken as wholly lit or hidden — except from an
+        # emitter: its probe of one ray per element would miss a penumbra often (a point that
+        # sees 70 % of a 4-element light gets 4 visible probes a quarter of the time), which
+        # is noise at full strength in the direct light.
+        # (A pair between planes that nothing stands between has no penumbra to find.)
+        mixed = (p_hits > 0) & (p_hits < p_rays)
+        shaded = np.bincount(pair, ~self._pair_clear(r_idx[far][pair], elem),
+                             minlength=len(far)) > 0
+        emitting = self.emitter[shooters[s_loc[far]]] & shaded
+        partial = (mixed | emitting) & (k_full[s_loc[far]] > counts)
         if partial.any():
             sel = np.flatnonzero(partial[pair])
             for kk in np.unique(k_more[partial]):
