@@ -204,6 +204,57 @@ def room_walls(size):
     }
 
 
+WINDOW_MATERIALS: Dict[str, Tuple[tuple, tuple]] = {
+    "Wall": ((0.8, 0.8, 0.8), (0.0, 0.0, 0.0)),
+    "Floor": ((0.6, 0.45, 0.3), (0.0, 0.0, 0.0)),
+}
+
+
+def _wall_with_hole(corners, hole, resolution):
+    """A wall quad (4, 3) with a rectangular hole ``hole`` = (u0, u1, v0, v1) in its bilinear
+    parameters: the 8 rectangles around it, each a grid of about ``resolution`` cells per wall
+    width → (vertices, faces)."""
+    c = np.asarray(corners, np.float64)
+    us = (0.0, hole[0], hole[1], 1.0)
+    vs = (0.0, hole[2], hole[3], 1.0)
+
+    def at(u, v):
+        return (1 - u) * (1 - v) * c[0] + u * (1 - v) * c[1] + u * v * c[2] + (1 - u) * v * c[3]
+
+    parts = []
+    for a in range(3):
+        for b in range(3):
+            if a == 1 and b == 1:
+                continue
+            u0, u1, v0, v1 = us[a], us[a + 1], vs[b], vs[b + 1]
+            q = [at(u0, v0), at(u1, v0), at(u1, v1), at(u0, v1)]
+            parts.append(grid_quad(q, max(1, int(round(resolution * (u1 - u0)))),
+                                   max(1, int(round(resolution * (v1 - v0))))))
+    return _merge(parts)
+
+
+#: The window of :func:`window_room`: centre, width (x), height (z); it looks out along +y.
+WINDOW = dict(centre=(1.5, 3.0, 1.3), width=1.0, height=1.0)
+
+
+def window_room(resolution=6):
+    """A closed 3 × 3 × 2.4 m room with a 1 × 1 m window opening (no glass) in its back wall,
+    lit by whatever lies outside (the World, a sun). Walls face inwards; each is a
+    ``resolution``² grid (the back wall's grid runs around the opening). Returns (specs,
+    materials); the opening is :data:`WINDOW`.
+    """
+    sx, sy, sz = 3.0, 3.0, 2.4
+    walls = room_walls((sx, sy, sz))
+    w = WINDOW
+    u0 = (w["centre"][0] - w["width"] / 2) / sx
+    v0 = (w["centre"][2] - w["height"] / 2) / sz
+    hole = (u0, u0 + w["width"] / sx, v0, v0 + w["height"] / sz)
+    specs = [MeshSpec("Floor", *grid_quad(walls.pop("Floor"), resolution, resolution), "Floor"),
+             MeshSpec("Back", *_wall_with_hole(walls.pop("Back"), hole, resolution), "Wall")]
+    specs += [MeshSpec(n, *grid_quad(c, resolution, resolution), "Wall") for n, c in walls.items()]
+    return specs, WINDOW_MATERIALS
+
+
 def shadow_room(floor_resolution=4, wall_resolution=4):
     """Sharp shadows: two boxes on the floor of a closed 3 × 3 × 2.4 m room under a small lamp.
 

@@ -371,7 +371,7 @@ def _point_irradiance(result, points, normals, caster, offset, samples, rng, rot
     E = _emitter_irradiance(h, points, normals, caster, offset, samples, rng)
     if len(scene.lights):
         E += direct_irradiance(scene.lights, points, normals, caster, offset, samples, rng,
-                               far=10.0 * h.diagonal, rotation=rotation)
+                               far=10.0 * h.diagonal, rotation=rotation, world_samples=samples)
     return E
 
 

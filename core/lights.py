@@ -9,14 +9,21 @@ Conventions (Cycles 5.x source, checked against Cycles bakes in ``tests/``):
 - spot attenuation: ``smoothstep((cosφ − cos(size/2)) / (blend · (1 − cos(size/2))))``;
 - sun of strength S (W/m²): ``E = S cosθ``; an angle gives soft shadows;
 - area light of power P and area A: radiance ``L = P / (π A)`` from its −Z side only; the
-  irradiance is the analytic polygon form factor ``E = π L F`` times the visible fraction.
+  irradiance is the analytic polygon form factor ``E = π L F`` times the visible fraction;
+- world (a uniform Background of colour × strength = radiance L at infinity): ``E = π L`` times
+  the cosine-weighted share of directions that escape the scene. Through a *portal* (an area
+  light marked as one, as in Cycles) that share is the portal's analytic form factor times the
+  fraction of shadow rays through it that escape; the directions outside every portal are
+  sampled with cosine-weighted rays (so an unmarked opening and the outside still get the sky).
 """
 import numpy as np
 
 from .formfactor import point_polygon_form_factor, stratified_unit_square
-from .scene import AREA, DISK, ELLIPSE, POINT, SPOT, SUN
+from .scene import AREA, DISK, ELLIPSE, POINT, SPOT, SUN, WORLD
 
 _DISK_SIDES = 32
+#: Receivers per batch of world rays (points × world samples × 3 floats stay small).
+_WORLD_CHUNK = 8192
 
 
 def _orthonormal(d):
@@ -72,8 +79,87 @@ def _rotated(uv, idx, rotation):
     return (uv[None] + rotation[idx][:, None, :]) % 1.0
 
 
+def _cosine_directions(uv, normals):
+    """Cosine-weighted unit directions (n, s, 3) about ``normals`` (n, 3) from ``uv`` (n, s, 2)."""
+    r = np.sqrt(uv[..., 0])
+    phi = 2 * np.pi * uv[..., 1]
+    u, v = _orthonormal(normals)
+    z = np.sqrt(np.maximum(1.0 - uv[..., 0], 0.0))
+    return ((r * np.cos(phi))[..., None] * u[:, None] + (r * np.sin(phi))[..., None] * v[:, None]
+            + z[..., None] * normals[:, None])
+
+
+def _through_portal(lights, j, org, dirs):
+    """(k,) bool: rays ``org + t·dirs`` (t > 0) that pass through portal ``j``'s opening from its
+    lit (−Z) side."""
+    n = lights.direction[j]
+    denom = dirs @ n
+    t = ((lights.position[j] - org) @ n) / np.where(np.abs(denom) > 1e-300, denom, 1e-300)
+    p = org + t[:, None] * dirs - lights.position[j]
+    au, av = lights.axis_u[j], lights.axis_v[j]
+    a = (p @ au) / max(au @ au, 1e-300) / max(lights.size_u[j], 1e-300)
+    b = (p @ av) / max(av @ av, 1e-300) / max(lights.size_v[j], 1e-300)
+    if lights.shape[j] in (DISK, ELLIPSE):
+        inside = a * a + b * b <= 0.25
+    else:
+        inside = (np.abs(a) <= 0.5) & (np.abs(b) <= 0.5)
+    # From the lit side (in front of the portal) outwards: against its emission axis.
+    return (t > 0) & (denom < 0) & inside
+
+
+def world_irradiance(lights, points, normals, caster, offset, samples, world_samples, rng, far,
+                     rotation=None):
+    """(r,) irradiance per unit radiance of a uniform world at oriented points.
+
+    ``π ×`` (the portals' visible analytic form factors + the cosine-weighted share of
+    ``world_samples`` rays that escape without passing through a portal). A ray escapes when it
+    hits nothing within ``far``.
+    """
+    n_pts = len(points)
+    E = np.zeros(n_pts)
+    origin = points + normals * offset
+    portals = np.flatnonzero((lights.kind == AREA) & (lights.portal > 0))
+    for j in portals:
+        poly = area_light_polygon(lights, j)
+        front = (points - lights.position[j]) @ lights.direction[j] > 0
+        idx = np.flatnonzero(front)
+        if len(idx) == 0:
+            continue
+        F = point_polygon_form_factor(points[idx], normals[idx],
+                                      np.broadcast_to(poly, (len(idx),) + poly.shape))
+        sel = F > 0
+        idx, F = idx[sel], F[sel]
+        if len(idx) == 0:
+            continue
+        uv = _rotated(stratified_unit_square(samples, rng), idx, rotation)
+        if lights.shape[j] in (DISK, ELLIPSE):
+            st = _disk_samples(uv.reshape(-1, 2)).reshape(uv.shape) * 0.5
+        else:
+            st = uv - 0.5
+        tgt = (lights.position[j] + st[..., 0:1] * lights.axis_u[j] * lights.size_u[j]
+               + st[..., 1:2] * lights.axis_v[j] * lights.size_v[j])
+        d = tgt - origin[idx][:, None, :]
+        d /= np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-300)
+        org = np.repeat(origin[idx], samples, axis=0)
+        vis = caster.visible(org, org + far * d.reshape(-1, 3)).reshape(len(idx), samples)
+        E[idx] += np.pi * F * vis.mean(axis=1)
+    if world_samples <= 0:
+        return E
+    base = stratified_unit_square(world_samples, rng)
+    for a in range(0, n_pts, _WORLD_CHUNK):
+        b = min(a + _WORLD_CHUNK, n_pts)
+        uv = (base[None] + rng.random((b - a, 1, 2))) % 1.0
+        d = _cosine_directions(uv, normals[a:b]).reshape(-1, 3)
+        org = np.repeat(origin[a:b], world_samples, axis=0)
+        free = caster.visible(org, org + far * d)
+        for j in portals:
+            free &= ~_through_portal(lights, j, org, d)
+        E[a:b] += np.pi * free.reshape(b - a, world_samples).mean(axis=1)
+    return E
+
+
 def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far, rotation=None,
-                      per_light=False):
+                      per_light=False, world_samples=64):
     """Irradiance from every Blender light at oriented points.
 
     Parameters
@@ -92,6 +178,8 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
         sample differently, so a penumbra made of many points (lightmap texels) shows noise
         that averages out instead of contour bands.
 
+    world_samples : int
+        Cosine-weighted rays per point for the world's light outside the portals.
     per_light : bool
         Return each light's irradiance per unit of its ``power`` instead (colour-free: a relight
         with new colours or strengths multiplies it by the new powers).
@@ -154,7 +242,12 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
             org = np.repeat(origin[idx], n_s, axis=0)
             vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), n_s).mean(axis=1)
             unit[idx, i] += cos_r[idx] * vis
+        elif kind == WORLD:
+            unit[:, i] += world_irradiance(lights, points, normals, caster, offset, samples,
+                                           world_samples, rng, far, rotation)
         elif kind == AREA:
+            if lights.portal[i] > 0:
+                continue      # a portal only steers the world's light
             area = area_light_area(lights, i)
             if not area > 0:
                 continue

@@ -266,7 +266,7 @@ def _drop_coincident(scene, coincident):
     listing = ", ".join(f"'{a}' on '{b}'" if a != b else f"'{a}' on itself" for a, b in pairs)
     keep = np.ones(geo.n_faces, bool)
     keep[dup] = False
-    return (Scene(geo.subset(keep), scene.materials, scene.lights, scene.warnings),
+    return (replace(scene, geometry=geo.subset(keep)),
             [f"{len(dup)} face(s) coincide with other faces ({listing}): only one copy of each "
              "takes part in the lighting, the others show its result"])
 
@@ -307,7 +307,8 @@ def _direct(scene, h, caster, settings, tol, receivers=None, salt=1):
     rng = np.random.default_rng(settings.seed + salt)
     return direct_irradiance(scene.lights, h.receiver_point[idx], h.receiver_normal[idx], caster,
                              tol.ray_offset * h.diagonal, settings.light_samples, rng,
-                             far=10.0 * h.diagonal, per_light=True)
+                             far=10.0 * h.diagonal, per_light=True,
+                             world_samples=settings.world_samples)
 
 
 #: Settings a relight may change: they steer the solve, not the geometry-dependent work.

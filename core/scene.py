@@ -3,7 +3,7 @@
 Nothing here knows Blender; the adapter in ``operators/`` fills these from the depsgraph and the
 CLI, the tests and the benchmarks may build them directly.
 """
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Optional, Tuple
 
 import numpy as np
@@ -21,8 +21,8 @@ MAX_COORDINATE = 1e18
 _FLOAT32_ROUNDOFF = 2.0 ** -24
 
 # Light kinds and area shapes (codes in :class:`Lights`).
-POINT, SPOT, SUN, AREA = 0, 1, 2, 3
-LIGHT_KIND_NAMES = ("POINT", "SPOT", "SUN", "AREA")
+POINT, SPOT, SUN, AREA, WORLD = 0, 1, 2, 3, 4
+LIGHT_KIND_NAMES = ("POINT", "SPOT", "SUN", "AREA", "WORLD")
 SQUARE, RECTANGLE, DISK, ELLIPSE = 0, 1, 2, 3
 AREA_SHAPE_NAMES = ("SQUARE", "RECTANGLE", "DISK", "ELLIPSE")
 
@@ -126,7 +126,8 @@ class Lights:
     Attributes
     ----------
     names : tuple of str
-    kind : (l,) int8 — ``POINT``, ``SPOT``, ``SUN`` or ``AREA``
+    kind : (l,) int8 — ``POINT``, ``SPOT``, ``SUN``, ``AREA`` or ``WORLD`` (the World's uniform
+        background at infinity: ``power`` is its radiance, colour × strength; at most one)
     position : (l, 3) float64
     direction : (l, 3) float64 — unit emission axis (the light's local −Z in world space)
     axis_u, axis_v : (l, 3) float64 — world vectors of the light's local X and Y, including the
@@ -140,6 +141,8 @@ class Lights:
     size_u, size_v : (l,) float64 — area light size along local X and Y
     soft_falloff : (l,) float64 — 1 where a point/spot with a radius uses Blender's "soft
         falloff" (a disc facing the receiver: ``E = I cosθ / (d² + r²)``), 0 for a sphere
+    portal : (l,) float64 — 1 for an area light marked as a portal (Cycles' *Portal*): it emits
+        nothing itself; the world's light through its opening is sampled on it (from its −Z side)
     """
 
     names: Tuple[str, ...] = ()
@@ -156,6 +159,7 @@ class Lights:
     size_u: np.ndarray = field(default_factory=lambda: np.zeros(0))
     size_v: np.ndarray = field(default_factory=lambda: np.zeros(0))
     soft_falloff: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    portal: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __len__(self) -> int:
         return len(self.names)
@@ -170,7 +174,9 @@ class Lights:
         for name in Lights.__dataclass_fields__:
             if name == "names":
                 continue
-            cols[name] = np.array([it.get(name, 0.0) for it in items], dtype=np.float64)
+            vector = name in ("position", "direction", "axis_u", "axis_v", "power")
+            cols[name] = np.array([it.get(name, np.zeros(3) if vector else 0.0) for it in items],
+                                  dtype=np.float64)
         cols["kind"] = cols["kind"].astype(np.int8)
         cols["shape"] = cols["shape"].astype(np.int8)
         return Lights(names=tuple(it["names"] for it in items), **cols)
@@ -311,11 +317,11 @@ def validate(scene: Scene, skip_degenerate: bool = False, tol: Tolerances = TOLE
                 "'Skip degenerate faces'; nothing was baked")
         warnings.append(f"Skipped zero-area faces in {listing}")
         geo = geo.subset(~degenerate)
-        scene = Scene(geo, scene.materials, scene.lights, scene.warnings)
+        scene = replace(scene, geometry=geo)
 
     split = split_warped_quads(scene.geometry, tol)
     if split is not scene.geometry:
-        scene = Scene(split, scene.materials, scene.lights, scene.warnings)
+        scene = replace(scene, geometry=split)
         geo = split
     mats = scene.materials
     emits = (mats.emission[geo.face_material] > 0).any()

@@ -26,7 +26,12 @@ class BakeSettings:
         Shadow rays per receiver and shooting patch of full patch size (smaller patches use fewer,
         never less than 1); stratified over the patch.
     light_samples : int
-        Shadow rays per receiver and Blender light with a size (area lights, soft point/spot/sun).
+        Shadow rays per receiver and Blender light with a size (area lights, soft point/spot/sun),
+        per emitting patch, and per window portal.
+    world_samples : int
+        Cosine-weighted rays per receiver for the World's light from directions outside every
+        portal (openings nobody marked, the outside of a building); noise ∝ 1/√n where a receiver
+        sees the sky through a small opening: mark windows with portals instead.
     unshot_threshold : float
         Stop shooting when unshot power falls below this fraction of the power first emitted
         (mesh emission plus first reflection of Blender lights).
@@ -115,6 +120,7 @@ class BakeSettings:
     patch_size: Optional[float] = None
     visibility_samples: int = 16
     light_samples: int = 16
+    world_samples: int = 64
     unshot_threshold: float = 0.01
     max_shots: int = 100000
     max_seconds: float = 600.0
@@ -151,7 +157,8 @@ class BakeSettings:
             value = getattr(self, name)
             if value is not None and not (value > 0 and value < float("inf")):
                 bad(name, "must be a positive length (or None for automatic)")
-        for name in ("visibility_samples", "light_samples", "max_shots", "shots_per_step"):
+        for name in ("visibility_samples", "light_samples", "world_samples", "max_shots",
+                     "shots_per_step"):
             if int(getattr(self, name)) < 1:
                 bad(name, "must be at least 1")
         if not (0.0 < self.unshot_threshold < 1.0):
@@ -211,16 +218,20 @@ class BakeSettings:
 PRESETS = {
     "PREVIEW": ("Preview", "seconds: coarse subdivision, few samples, stops at 5 % unshot",
                 dict(unshot_threshold=0.05, max_depth=1, light_samples=8, visibility_samples=4,
+                     world_samples=16,
                      lightmap_density=16.0, lightmap_samples=16, lightmap_supersampling=1)),
     "MEDIUM": ("Medium", "the defaults: subdivision depth 3, stops at 1 % unshot",
                dict(unshot_threshold=0.01, max_depth=3, light_samples=16, visibility_samples=16,
+                    world_samples=64,
                     lightmap_density=32.0, lightmap_samples=64, lightmap_supersampling=4)),
     "HIGH": ("High", "finer shadows and less noise: depth 4, stops at 0.3 % unshot",
              dict(unshot_threshold=0.003, max_depth=4, light_samples=64, visibility_samples=32,
+                  world_samples=256,
                   lightmap_density=64.0, lightmap_samples=128, lightmap_supersampling=4)),
     "PRODUCTION": ("Production", "final bakes: depth 5, stops at 0.1 % unshot, many samples",
                    dict(unshot_threshold=0.001, max_depth=5, light_samples=256,
-                        visibility_samples=64, lightmap_density=128.0, lightmap_samples=256,
+                        visibility_samples=64, world_samples=1024, lightmap_density=128.0,
+                        lightmap_samples=256,
                         lightmap_supersampling=8)),
 }
 

@@ -11,7 +11,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import InvalidGeometryError, RadiosityError
-from ..core.scene import (AREA, DISK, ELLIPSE, POINT, RECTANGLE, SPOT, SQUARE, SUN, Geometry,
+from ..core.scene import (AREA, DISK, ELLIPSE, POINT, RECTANGLE, SPOT, SQUARE, SUN, WORLD, Geometry,
                           Lights, Materials, Scene)
 
 #: Blender 5.x deprecates ``use_nodes`` (node trees are always used); 4.2 still honours it.
@@ -275,7 +275,11 @@ def _light_record(blender_object, matrix, warnings):
         if not normalized:
             area = rec["size_u"] * rec["size_v"] * np.linalg.norm(axis_u) * np.linalg.norm(axis_v)
             rec["power"] = power * area * (math.pi / 4 if shape in (DISK, ELLIPSE) else 1.0)
-        if light.spread < math.pi - 1e-6:
+        if getattr(getattr(light, "cycles", None), "is_portal", False):
+            # A portal emits nothing: it marks an opening the world's light comes through.
+            rec["portal"] = 1.0
+            rec["power"] = np.zeros(3)
+        elif light.spread < math.pi - 1e-6:
             warnings.append(f"Light '{blender_object.name}': spread below 180° is baked as 180°")
         rec["axis_u"] = axis_u
         rec["axis_v"] = axis_v
@@ -284,31 +288,44 @@ def _light_record(blender_object, matrix, warnings):
     return rec
 
 
-def _world_warning(scene):
+def _world_record(scene):
+    """(light record or None, warning or None) for the scene's World.
+
+    A uniform background — the world colour without nodes, or a Background shader with unlinked
+    Colour and Strength — becomes a WORLD light of radiance colour × strength. Anything driving
+    the background (Sky or Environment Texture, other nodes) is not read yet: it is left out with
+    a warning, never guessed.
+    """
     world = scene.world
     if world is None:
-        return None
-    strength = np.array(world.color[:3])
+        return None, None
+    radiance = np.array(world.color[:3], np.float64)
     tree = world.node_tree if _uses_nodes(world) else None
     if tree is not None:
         outs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputWorld"]
         out = next((n for n in outs if n.is_active_output), outs[0] if outs else None)
         if out is None or not out.inputs["Surface"].is_linked:
-            return None
+            return None, None
         node = out.inputs["Surface"].links[0].from_node
-        if node.bl_idname == "ShaderNodeBackground":
-            c = node.inputs["Color"]
-            s = node.inputs["Strength"]
-            if not c.is_linked and not s.is_linked:
-                strength = np.array(c.default_value[:3]) * s.default_value
-            else:
-                strength = np.ones(3)
-        else:
-            strength = np.ones(3)
-    if (strength > 0).any():
-        return (f"World '{world.name}' is not black: world light is not yet included in the bake "
-                "(set its strength to 0 to compare with Cycles)")
-    return None
+        c = node.inputs.get("Color") if node.bl_idname == "ShaderNodeBackground" else None
+        st = node.inputs.get("Strength") if c is not None else None
+        if c is None or c.is_linked or st.is_linked:
+            what = (f"its Background is driven by a '{c.links[0].from_node.name}' node"
+                    if c is not None and c.is_linked else
+                    f"its surface is a '{node.name}' node" if c is None else
+                    "its Background strength is driven by a node")
+            return None, (f"World '{world.name}': {what}; only a uniform background colour is "
+                          "baked yet, so the world's light is left out (set a plain colour to "
+                          "include it)")
+        radiance = np.array(c.default_value[:3], np.float64) * float(st.default_value)
+    if not (radiance > 0).any():
+        return None, None
+    if not np.isfinite(radiance).all():
+        return None, f"World '{world.name}' has a non-finite colour or strength; it is left out"
+    rec = dict(names=f"World '{world.name}'", kind=WORLD, position=np.zeros(3),
+               direction=np.array([0.0, 0.0, -1.0]), axis_u=np.array([1.0, 0, 0]),
+               axis_v=np.array([0, 1.0, 0]), power=radiance, shape=SQUARE)
+    return rec, None
 
 
 class Export:
@@ -406,9 +423,14 @@ def export_scene(context, selected_only=False):
     if problems:
         for key, why in problems.items():
             warnings.append(f"Material '{key}' {why}")
-    world_note = _world_warning(scene)
+    world_light, world_note = _world_record(scene)
     if world_note:
         warnings.append(world_note)
+    if world_light is not None:
+        light_recs.append(world_light)
+    elif any(r.get("portal") for r in light_recs):
+        warnings.append("Portal lights do nothing without world light (a world colour or "
+                        "strength above 0)")
     if not verts:
         raise InvalidGeometryError(
             "Nothing to bake: no visible, render-enabled mesh object with faces in the scene")

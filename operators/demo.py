@@ -2,6 +2,7 @@
 import math
 
 import bpy
+import mathutils
 import numpy as np
 
 from ..core import demo_scenes
@@ -72,6 +73,47 @@ def black_world(scene):
         bg.inputs["Strength"].default_value = 0.0
     world.color = (0, 0, 0)
     scene.world = world
+
+
+def uniform_world(scene, color=(1.0, 1.0, 1.0), strength=1.0):
+    """Give ``scene`` a World of uniform radiance colour × strength (a plain Background)."""
+    world = bpy.data.worlds.new("Uniform")
+    if world.node_tree is None and bpy.app.version < (5, 0, 0):
+        world.use_nodes = True
+    bg = world.node_tree.nodes.get("Background")
+    bg.inputs["Color"].default_value = tuple(color) + (1.0,)
+    bg.inputs["Strength"].default_value = float(strength)
+    world.color = tuple(color)
+    scene.world = world
+    return world
+
+
+def window_objects(resolution=6, portal=False, sun=None):
+    """:func:`demo_scenes.window_room` as Blender objects in the current scene, with an area
+    light marked as a portal filling the opening (its −Z side facing into the room) when
+    ``portal``, and a sun light of ``sun`` = (strength W/m², direction it shines along) if
+    given. Returns the room's objects."""
+    objects = build_specs(*demo_scenes.window_room(resolution))
+    w = demo_scenes.WINDOW
+    if portal:
+        data = bpy.data.lights.new("Portal", "AREA")
+        data.shape = "RECTANGLE"
+        data.size, data.size_y = w["width"], w["height"]
+        data.cycles.is_portal = True
+        obj = bpy.data.objects.new("Portal", data)
+        obj.location = w["centre"]
+        obj.rotation_euler = (-math.pi / 2, 0.0, 0.0)   # local −Z → −y: into the room
+        bpy.context.scene.collection.objects.link(obj)
+    if sun is not None:
+        strength, direction = sun
+        data = bpy.data.lights.new("Sun", "SUN")
+        data.energy = float(strength)
+        data.angle = 0.0
+        obj = bpy.data.objects.new("Sun", data)
+        d = np.asarray(direction, np.float64)
+        obj.rotation_euler = mathutils.Vector((-d).tolist()).to_track_quat("Z", "Y").to_euler()
+        bpy.context.scene.collection.objects.link(obj)
+    return objects
 
 
 def cornell_scene(resolution=8):

@@ -1,0 +1,125 @@
+"""World light: a uniform background at infinity lighting a room through its window, with and
+without a portal, against Cycles; what the World's nodes say when they are not read yet."""
+import numpy as np
+import pytest
+
+import bpy
+
+import radiosity_baker
+from radiosity_baker.core import BakeSettings
+from radiosity_baker.core import demo_scenes as ds
+from radiosity_baker.core.lights import world_irradiance
+from radiosity_baker.core.raycast import RayCaster
+from radiosity_baker.core.scene import AREA, RECTANGLE, WORLD, Lights
+from radiosity_baker.operators import adapter, demo
+
+import cycles_oracle
+from conftest import corner_radiance, relative_rmse
+
+
+def window_scene(portal, strength=1.0):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    demo.uniform_world(scene, strength=strength)
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    return demo.window_objects(6, portal=portal)
+
+
+def stacked(objects, values):
+    return np.concatenate([values[o.name] for o in objects])
+
+
+@pytest.fixture(scope="module")
+def cycles_window():
+    """Cycles' radiance at every corner of the window room (uniform white world, strength 1),
+    64 samples per texel × 2 seeds, with the portal (Cycles is unbiased with or without it; the
+    portal only lowers its noise): (mean, its noise)."""
+    objects = window_scene(portal=True)
+    a = stacked(objects, cycles_oracle.bake_corner_radiance(objects, 64, seed=1))
+    b = stacked(objects, cycles_oracle.bake_corner_radiance(objects, 64, seed=2))
+    return 0.5 * (a + b), relative_rmse(a, b) / 2
+
+
+def ours(portal, **kw):
+    objects = window_scene(portal)
+    report = radiosity_baker.bake(side_output="FRONT", **kw)
+    return objects, stacked(objects, {o.name: corner_radiance(o) for o in objects}), report
+
+
+def test_window_room_with_portal_matches_cycles(cycles_window):
+    ref, noise = cycles_window
+    objects, values, report = ours(portal=True)
+    assert np.isfinite(values).all()
+    err = relative_rmse(values, ref)
+    # Measured: 2.1 % against a reference whose own noise is 1.5 %.
+    assert err < 0.05, (err, noise)
+    assert not any("World" in w for w in report.warnings)
+
+
+def test_window_room_without_portal_is_unbiased(cycles_window):
+    # Without a portal the sky is found by cosine-weighted rays: noisier per corner (the window
+    # is a small part of each hemisphere), but every wall's mean agrees with Cycles.
+    ref, _ = cycles_window
+    objects, values, _ = ours(portal=False)
+    off = 0
+    for o in objects:
+        n = len(o.data.loops)
+        mine, theirs = values[off:off + n], ref[off:off + n]
+        off += n
+        ratio = mine.mean(axis=0) / theirs.mean(axis=0)
+        assert np.all(np.abs(ratio - 1) < 0.06), (o.name, ratio)
+
+
+def test_world_strength_is_a_relight():
+    objects = window_scene(portal=True, strength=1.0)
+    radiosity_baker.bake(side_output="FRONT")
+    first = np.concatenate([corner_radiance(o) for o in objects])
+    bpy.context.scene.world.node_tree.nodes["Background"].inputs["Strength"].default_value = 2.0
+    report = radiosity_baker.relight(side_output="FRONT")
+    second = np.concatenate([corner_radiance(o) for o in objects])
+    assert report.relit
+    assert report.rays == 0
+    assert np.allclose(second, 2.0 * first, rtol=1e-6, atol=1e-9)
+
+
+def test_open_sky_irradiance_is_pi_times_radiance():
+    # A floor under an open uniform sky of radiance 1 gets E = π; under a portal the size of
+    # the whole sky opening, the same, without any cosine rays.
+    v, f = ds.grid_quad([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], 1, 1)
+    caster = RayCaster(v[f[:, [0, 1, 2, 0, 2, 3]].reshape(-1, 3)].reshape(-1, 3, 3))
+    pts = np.array([[0.5, 0.5, 0.0], [0.2, 0.7, 0.0]])
+    nrm = np.tile([0.0, 0.0, 1.0], (2, 1))
+    sky = Lights.concat([dict(names="World", kind=WORLD, power=(1, 1, 1))])
+    rng = np.random.default_rng(0)
+    E = world_irradiance(sky, pts, nrm, caster, 1e-6, 16, 256, rng, far=100.0)
+    assert np.allclose(E, np.pi)
+    portal = dict(names="Portal", kind=AREA, shape=RECTANGLE, position=(0.5, 0.5, 1.0),
+                  direction=(0, 0, -1), axis_u=(1, 0, 0), axis_v=(0, 1, 0), size_u=1e4,
+                  size_v=1e4, portal=1.0)
+    with_portal = Lights.concat([dict(names="World", kind=WORLD, power=(1, 1, 1)), portal])
+    E = world_irradiance(with_portal, pts, nrm, caster, 1e-6, 16, 256, rng, far=100.0)
+    assert np.allclose(E, np.pi, rtol=1e-3)
+
+
+def test_textured_world_is_left_out_with_a_warning():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    world = demo.uniform_world(scene)
+    tree = world.node_tree
+    sky = tree.nodes.new("ShaderNodeTexSky")
+    tree.links.new(sky.outputs["Color"], tree.nodes["Background"].inputs["Color"])
+    demo.window_objects(4)
+    export = adapter.export_scene(bpy.context)
+    assert not (export.scene.lights.kind == WORLD).any()
+    assert any(f"World '{world.name}'" in w and "left out" in w for w in export.scene.warnings)
+
+
+def test_portal_without_world_light_warns():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    demo.black_world(bpy.context.scene)
+    demo.window_objects(4, portal=True)
+    export = adapter.export_scene(bpy.context)
+    assert any("Portal" in w for w in export.scene.warnings)
+    portal = export.scene.lights.portal > 0
+    assert portal.sum() == 1 and np.all(export.scene.lights.power[portal] == 0)
