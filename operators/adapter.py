@@ -169,15 +169,19 @@ def _mesh_arrays(mesh, matrix):
 
     Returns vertices (v, 3), faces (f, 4) with −1 pads, loops (f, 4), material index (f,).
     """
+    return _placed(_mesh_local(mesh), matrix)
+
+
+def _mesh_local(mesh):
+    """(vertices (v, 3) in the mesh's own space, faces (f, 4), loops (f, 4), material index
+    (f,)) of an evaluated mesh: what every instance of it shares."""
     nv = len(mesh.vertices)
     co = np.empty(nv * 3, np.float64)
     mesh.vertices.foreach_get("co", co)
     co = co.reshape(-1, 3)
-    m = np.array(matrix, np.float64)
-    world = co @ m[:3, :3].T + m[:3, 3]
     npoly = len(mesh.polygons)
     if npoly == 0:
-        return world, np.zeros((0, 4), np.int64), np.zeros((0, 4), np.int64), np.zeros(0, np.int32)
+        return co, np.zeros((0, 4), np.int64), np.zeros((0, 4), np.int64), np.zeros(0, np.int32)
     loop_start = np.empty(npoly, np.int64)
     loop_total = np.empty(npoly, np.int64)
     mat_index = np.empty(npoly, np.int32)
@@ -208,9 +212,15 @@ def _mesh_arrays(mesh, matrix):
         out_loops.append(np.concatenate([tl, pad], axis=1))
         out_faces.append(np.concatenate([loop_vert[tl], pad], axis=1))
         out_mat.append(mat_index[tri_poly[big]])
-    faces = np.concatenate(out_faces)
-    loops = np.concatenate(out_loops)
-    mats = np.concatenate(out_mat)
+    return co, np.concatenate(out_faces), np.concatenate(out_loops), np.concatenate(out_mat)
+
+
+def _placed(local, matrix):
+    """:func:`_mesh_local` arrays moved into the world by ``matrix`` (4, 4): vertices
+    transformed, the winding restored under a mirroring transform."""
+    co, faces, loops, mats = local
+    m = np.array(matrix, np.float64)
+    world = co @ m[:3, :3].T + m[:3, 3]
     with np.errstate(invalid="ignore"):  # a NaN transform is refused by name in validation
         mirrored = np.linalg.det(m[:3, :3]) < 0
     if mirrored:  # a mirroring transform flips the winding: restore it
@@ -372,6 +382,7 @@ def export_scene(context, selected_only=False):
     verts, faces, fobj, fmat, floops = [], [], [], [], []
     names, refs, targets = [], [], []
     light_recs = []
+    prototypes = {}
     offset = 0
     for inst in depsgraph.object_instances:
         obj = inst.object
@@ -388,17 +399,26 @@ def export_scene(context, selected_only=False):
             continue
         if obj.type not in _GEOMETRY_TYPES:
             continue
-        try:
-            mesh = obj.to_mesh()
-        except RuntimeError:
-            mesh = None
-        if mesh is None:
-            continue
-        try:
-            v, f, loops, mi = _mesh_arrays(mesh, inst.matrix_world)
-            slots = [s.material for s in obj.material_slots]
-        finally:
-            obj.to_mesh_clear()
+        # Instances of one evaluated mesh (a collection instanced 200 times, geometry-nodes
+        # instances) read it once: each instance only places the shared arrays.
+        key = obj.data.as_pointer() if inst.is_instance and obj.type == "MESH" else None
+        if key is not None and key in prototypes:
+            local, slots = prototypes[key]
+        else:
+            try:
+                mesh = obj.to_mesh()
+            except RuntimeError:
+                mesh = None
+            if mesh is None:
+                continue
+            try:
+                local = _mesh_local(mesh)
+                slots = [s.material for s in obj.material_slots]
+            finally:
+                obj.to_mesh_clear()
+            if key is not None:
+                prototypes[key] = (local, slots)
+        v, f, loops, mi = _placed(local, inst.matrix_world)
         if len(f) == 0:
             continue
         k = len(names)
