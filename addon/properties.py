@@ -21,7 +21,12 @@ def setting_props():
             "shadow boundary is found (4 elsewhere)", default=_DEFAULT.visibility_samples, min=1, max=256),
         "light_samples": IntProperty(
             name="Light Samples", description="Shadow rays per receiver for area lights and soft "
-            "point, spot and sun lights", default=_DEFAULT.light_samples, min=1, max=1024),
+            "point, spot and sun lights, emitting surfaces and window portals",
+            default=_DEFAULT.light_samples, min=1, max=1024),
+        "world_samples": IntProperty(
+            name="World Samples", description="Rays per receiver for the World's light from "
+            "directions no portal covers (mark windows with Portal area lights: less noise)",
+            default=_DEFAULT.world_samples, min=1, max=16384),
         "unshot_threshold": FloatProperty(
             name="Stop at Unshot", description="Stop when the unshot energy falls below this "
             "fraction of the emitted energy", default=_DEFAULT.unshot_threshold * 100, min=0.001,
@@ -155,6 +160,7 @@ def core_settings(values):
         patch_size=values["patch_size"] or None,
         visibility_samples=int(values["visibility_samples"]),
         light_samples=int(values["light_samples"]),
+        world_samples=int(values["world_samples"]),
         unshot_threshold=float(values["unshot_threshold"]) / 100.0,
         max_shots=int(values["max_shots"]),
         max_seconds=float(values["max_seconds"]),

@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .formfactor import polygon_normals
+from .textures import with_textures
 from .tolerances import TOLERANCES
 
 #: Deepest quadtree level a hierarchy can hold (the lattice has 2**MAX_DEPTH steps per base cell).
@@ -584,7 +585,7 @@ def assemble(scene, grid, leaves, element_size, patch_size, tol=TOLERANCES):
     back_cells = elem_vertices[:, [0, 3, 2, 1]].copy()
     back_cells[~cell_quad] = elem_vertices[~cell_quad][:, [0, 2, 1, 0]]
 
-    return Hierarchy(
+    return with_textures(Hierarchy(
         patch_polygon=np.concatenate([patch_poly, back_poly]),
         patch_is_quad=both(is_quad[patch_face]),
         patch_normal=np.concatenate([p_normal, -p_normal]),
@@ -614,7 +615,7 @@ def assemble(scene, grid, leaves, element_size, patch_size, tol=TOLERANCES):
         element_size=float(element_size),
         patch_size_target=float(patch_size),
         diagonal=float(scene.diagonal),
-    )
+    ), scene)
 
 
 def build_hierarchy(scene, element_size, patch_size, tol=TOLERANCES, depth=MAX_DEPTH):
@@ -724,7 +725,8 @@ def with_materials(h, scene):
     def both(a):
         return np.concatenate([a, a])
 
-    return replace(h, receiver_rho=both(mats.reflectance[r_mat]),
-                   receiver_tau=both(mats.transmittance[r_mat]),
-                   receiver_emission=both(mats.emission[r_mat]),
-                   patch_rho=mats.reflectance[p_mat], patch_emission=mats.emission[p_mat])
+    return with_textures(replace(h, receiver_rho=both(mats.reflectance[r_mat]),
+                                 receiver_tau=both(mats.transmittance[r_mat]),
+                                 receiver_emission=both(mats.emission[r_mat]),
+                                 patch_rho=mats.reflectance[p_mat],
+                                 patch_emission=mats.emission[p_mat]), scene)

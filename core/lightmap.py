@@ -29,6 +29,7 @@ from .lights import direct_irradiance
 from .raycast import RayCaster
 from .solver import gather_steps
 from .steps import Step, drive, scaled
+from .textures import albedo_at
 from .tolerances import TOLERANCES
 
 #: Charts are cut when their boundary is longer than this many texels. Why: xatlas' chart growth
@@ -637,6 +638,9 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
     try:
         yield Step(0.0, "lightmap: gathering the indirect light")
         L_ind = yield from scaled(indirect_radiance_steps(result, caster, settings, tol), 0.0, 0.1)
+        textured = scene.materials.textures is not None and scene.geometry.face_uv is not None
+        if textured:
+            L_ind_rho = np.concatenate([L_ind, result.hierarchy.receiver_rho], axis=1)
         for tgt, (px, tex) in zip(targets, texel_sets):
             tface = np.asarray(tgt.face, np.int64)
             world = corners[tface[:, None], np.asarray(tgt.corner, np.int64)]      # (T, 3, 3)
@@ -677,10 +681,18 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
                 P = pts.reshape(-1, 3)
                 N = np.repeat(nrm, k, axis=0)
                 rot = rng.random((len(P), 2))
-                E = _point_irradiance(result, P, N, caster, offset, per_sample, rng,
-                                      rot).reshape(b - a, k, 3).mean(axis=1)
-                ind = _indirect_at(result, face, centre, nrm, L_ind, E.max(axis=1) > 0, caster,
-                                   offset)
+                E_k = _point_irradiance(result, P, N, caster, offset, per_sample, rng,
+                                        rot).reshape(b - a, k, 3)
+                E = E_k.mean(axis=1)
+                if textured:
+                    # With the albedo the indirect light was reflected with, interpolated the
+                    # same way: the texel's own texture value replaces it below.
+                    both = _indirect_at(result, face, centre, nrm, L_ind_rho,
+                                        E.max(axis=1) > 0, caster, offset)
+                    ind, rho_i = both[:, :3], both[:, 3:]
+                else:
+                    ind = _indirect_at(result, face, centre, nrm, L_ind, E.max(axis=1) > 0,
+                                       caster, offset)
                 if irradiance:
                     # Lighting only: the direct light arriving, plus the indirect light this side
                     # reflects and transmits, divided by how much it reflects and transmits.
@@ -688,7 +700,17 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
                     radiance[a:b] = E / np.pi + np.where(
                         albedo > 0, ind / np.where(albedo > 0, albedo, 1.0), 0.0)
                 else:
-                    L = emission[face] + rho[face] * E / np.pi + ind
+                    if textured:
+                        # A textured surface shows its texture over the texel's sample points,
+                        # sharp: its own albedo takes the place of the elements' one.
+                        rho_k = albedo_at(scene, np.repeat(face, k), bary,
+                                          np.asarray(tgt.corner, np.int64)[tri_k]).reshape(
+                                              b - a, k, 3)
+                        rho_t = rho_k.mean(axis=1)
+                        L = emission[face] + (rho_k * E_k).mean(axis=1) / np.pi + ind * np.where(
+                            rho_i > 0, rho_t / np.where(rho_i > 0, rho_i, 1.0), 1.0)
+                    else:
+                        L = emission[face] + rho[face] * E / np.pi + ind
                     trans = np.flatnonzero(tau[face].max(axis=1) > 0)
                     if len(trans):   # translucent faces pass on the other side's direct light
                         Pt = pts[trans].reshape(-1, 3)

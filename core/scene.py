@@ -47,6 +47,9 @@ class Geometry:
         written back; ``-1`` where ``faces`` is ``-1``.
     object_names : tuple of str
         Names of the exported objects, for messages and write-back.
+    face_uv : (f, 4, 2) float64 or None
+        UV of every corner in the UV map its material's texture reads (zeros elsewhere); None
+        when no material is textured.
     """
 
     vertices: np.ndarray
@@ -55,6 +58,7 @@ class Geometry:
     face_material: np.ndarray
     face_loops: np.ndarray
     object_names: Tuple[str, ...]
+    face_uv: Optional[np.ndarray] = None
 
     @property
     def n_faces(self) -> int:
@@ -89,7 +93,8 @@ class Geometry:
     def subset(self, keep: np.ndarray) -> "Geometry":
         """The same geometry with only the faces where ``keep`` is True."""
         return Geometry(self.vertices, self.faces[keep], self.face_object[keep],
-                        self.face_material[keep], self.face_loops[keep], self.object_names)
+                        self.face_material[keep], self.face_loops[keep], self.object_names,
+                        None if self.face_uv is None else self.face_uv[keep])
 
 
 @dataclass(frozen=True)
@@ -107,12 +112,16 @@ class Materials:
     transmittance : (m, 3) float64
         Diffuse transmittance per band (Translucent BSDF): the part of the light arriving on one
         side that leaves from the other; ``reflectance + transmittance < 1``. Zeros if omitted.
+    textures : tuple of (AlbedoTexture or None) per material, or None
+        Images driving the diffuse colour (see :mod:`core.textures`); ``reflectance`` is then
+        the material's mean reflectance.
     """
 
     names: Tuple[str, ...]
     reflectance: np.ndarray
     emission: np.ndarray
     transmittance: Optional[np.ndarray] = None
+    textures: Optional[Tuple] = None
 
     def __post_init__(self):
         if self.transmittance is None:
@@ -230,9 +239,15 @@ def split_warped_quads(geo: Geometry, tol: Tolerances = TOLERANCES) -> Geometry:
     l1 = np.concatenate([geo.face_loops[w][:, [0, 1, 2]], pad], axis=1)
     l2 = np.concatenate([geo.face_loops[w][:, [0, 2, 3]], pad], axis=1)
     order = np.concatenate([keep, w, w])
+    uv = None
+    if geo.face_uv is not None:
+        zero = np.zeros((len(w), 1, 2))
+        uv = np.concatenate([geo.face_uv[keep],
+                             np.concatenate([geo.face_uv[w][:, [0, 1, 2]], zero], axis=1),
+                             np.concatenate([geo.face_uv[w][:, [0, 2, 3]], zero], axis=1)])
     return Geometry(geo.vertices, np.concatenate([geo.faces[keep], t1, t2]),
                     geo.face_object[order], geo.face_material[order],
-                    np.concatenate([geo.face_loops[keep], l1, l2]), geo.object_names)
+                    np.concatenate([geo.face_loops[keep], l1, l2]), geo.object_names, uv)
 
 
 def validate(scene: Scene, skip_degenerate: bool = False, tol: Tolerances = TOLERANCES):

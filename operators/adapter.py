@@ -11,6 +11,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import InvalidGeometryError, RadiosityError
+from ..core.textures import AlbedoTexture
 from ..core.scene import (AREA, DISK, ELLIPSE, POINT, RECTANGLE, SPOT, SQUARE, SUN, WORLD, Geometry,
                           Lights, Materials, Scene)
 
@@ -50,6 +51,177 @@ def _socket_color(node, name, notes):
     return np.array([v[0], v[1], v[2]], np.float64)
 
 
+class _Unreadable(Exception):
+    """A colour node chain the exporter cannot evaluate (the message says which node)."""
+
+
+def _srgb_to_linear(c):
+    c = np.asarray(c, np.float32)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def _image_pixels(image):
+    """(H, W, 3) float32 linear pixels of a Blender image (row 0 at v = 0)."""
+    w, h = image.size
+    if w == 0 or h == 0:
+        raise _Unreadable(f"image '{image.name}' has no pixels (missing file?)")
+    ch = image.channels
+    buf = np.empty(w * h * ch, np.float32)
+    image.pixels.foreach_get(buf)
+    rgb = buf.reshape(h, w, ch)[..., :3] if ch >= 3 else np.repeat(buf.reshape(h, w, ch)[..., :1], 3, 2)
+    space = image.colorspace_settings.name
+    if not image.is_float and space in ("sRGB", "Filmic sRGB", "AgX Base sRGB"):
+        rgb = _srgb_to_linear(rgb)     # byte images hold encoded values; Cycles decodes them
+    elif space not in ("sRGB", "Non-Color", "Linear", "Linear Rec.709", "Linear CIE-XYZ D65",
+                       "Raw", "Scene Linear", "scene_linear"):
+        raise _Unreadable(f"image '{image.name}' is in colour space '{space}'")
+    return np.ascontiguousarray(rgb, np.float32)
+
+
+def _rgb_to_hsv(c):
+    mx, mn = c.max(axis=-1), c.min(axis=-1)
+    d = mx - mn
+    s = np.where(mx > 0, d / np.where(mx > 0, mx, 1), 0.0)
+    safe = np.where(d > 0, d, 1)
+    r, g, b = c[..., 0], c[..., 1], c[..., 2]
+    h = np.where(mx == r, (g - b) / safe, np.where(mx == g, 2 + (b - r) / safe, 4 + (r - g) / safe))
+    h = np.where(d > 0, (h / 6.0) % 1.0, 0.0)
+    return h, s, mx
+
+
+def _hsv_to_rgb(h, s, v):
+    i = np.floor(h * 6.0) % 6
+    f = h * 6.0 - np.floor(h * 6.0)
+    p, q, t = v * (1 - s), v * (1 - s * f), v * (1 - s * (1 - f))
+    choices = [np.stack(x, -1) for x in ((v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q))]
+    out = choices[0]
+    for k in range(1, 6):
+        out = np.where((i == k)[..., None], choices[k], out)
+    return out
+
+
+def _blend(kind, fac, a, b):
+    """Blender's colour mix ``kind`` of ``a`` and ``b`` at factor ``fac``."""
+    if kind == "MIX":
+        mixed = b
+    elif kind == "MULTIPLY":
+        mixed = a * b
+    elif kind == "ADD":
+        mixed = a + b
+    elif kind == "SUBTRACT":
+        mixed = a - b
+    elif kind == "SCREEN":
+        mixed = 1 - (1 - a) * (1 - b)
+    elif kind == "DARKEN":
+        mixed = np.minimum(a, b)
+    elif kind == "LIGHTEN":
+        mixed = np.maximum(a, b)
+    else:
+        raise _Unreadable(f"mix mode '{kind}'")
+    return (1 - fac) * a + fac * mixed
+
+
+def _color_value(sock, found, depth=0):
+    """A colour input's value: (3,) where constant, (H, W, 3) where an Image Texture drives it
+    through colour nodes (Mix, Hue/Saturation, Brightness/Contrast, Gamma, Invert, RGB). The
+    image's name and UV map go into ``found`` (one image per material)."""
+    if not sock.is_linked:
+        v = sock.default_value
+        return np.array([v[0], v[1], v[2]], np.float64) if hasattr(v, "__len__") else \
+            np.full(3, float(v))
+    if depth > 32:
+        raise _Unreadable("a node chain too deep")
+    link = sock.links[0]
+    node, out = link.from_node, link.from_socket
+    kind = node.bl_idname
+    inp = node.inputs
+
+    def val(name, d=depth + 1):
+        return _color_value(inp[name], found, d)
+
+    def scalar(name):
+        s = inp[name]
+        if s.is_linked:
+            raise _Unreadable(f"'{name}' of node '{node.name}' is driven by nodes")
+        return float(s.default_value)
+
+    if kind == "NodeReroute":
+        return _color_value(inp[0], found, depth + 1)
+    if kind == "ShaderNodeRGB":
+        v = out.default_value
+        return np.array(v[:3], np.float64)
+    if kind == "ShaderNodeTexImage":
+        if out.name != "Color":
+            raise _Unreadable(f"the '{out.name}' output of image node '{node.name}'")
+        if node.image is None:
+            raise _Unreadable(f"image node '{node.name}' has no image")
+        vec = inp["Vector"]
+        uv_map = ""
+        if vec.is_linked:
+            src = vec.links[0].from_node
+            if src.bl_idname == "ShaderNodeUVMap":
+                uv_map = src.uv_map
+            elif not (src.bl_idname == "ShaderNodeTexCoord" and vec.links[0].from_socket.name == "UV"):
+                raise _Unreadable(f"image node '{node.name}' reads its coordinates from "
+                                  f"'{src.name}' (only UV maps are read)")
+        if found and (found[0] != node.image.name or found[1] != uv_map):
+            raise _Unreadable("more than one image")
+        found[:] = [node.image.name, uv_map]
+        return _image_pixels(node.image)
+    if kind == "ShaderNodeMix":
+        if node.data_type != "RGBA":
+            raise _Unreadable(f"mix node '{node.name}' of type {node.data_type}")
+        fac = scalar("Factor")
+        a = _color_value(inp[6], found, depth + 1)
+        b = _color_value(inp[7], found, depth + 1)
+        res = _blend(node.blend_type, min(max(fac, 0.0), 1.0) if node.clamp_factor else fac, a, b)
+        return np.clip(res, 0, 1) if node.clamp_result else res
+    if kind == "ShaderNodeMixRGB":
+        res = _blend(node.blend_type, scalar("Fac"), val("Color1"), val("Color2"))
+        return np.clip(res, 0, 1) if node.use_clamp else res
+    if kind == "ShaderNodeGamma":
+        g = scalar("Gamma")
+        c = val("Color")
+        return np.where(c > 0, np.maximum(c, 0) ** g, c)
+    if kind == "ShaderNodeBrightContrast":
+        bright, contrast = scalar("Bright"), scalar("Contrast")
+        return np.maximum((1 + contrast) * val("Color") + bright - contrast * 0.5, 0.0)
+    if kind == "ShaderNodeInvert":
+        f = scalar("Fac")
+        c = val("Color")
+        return (1 - f) * c + f * (1 - c)
+    if kind == "ShaderNodeHueSaturation":
+        hue, sat, value, fac = scalar("Hue"), scalar("Saturation"), scalar("Value"), scalar("Fac")
+        c = np.asarray(val("Color"), np.float64)
+        h, s_, v = _rgb_to_hsv(c)
+        adj = _hsv_to_rgb((h + hue + 0.5) % 1.0, np.clip(s_ * sat, 0, 1), v * value)
+        return np.maximum((1 - fac) * c + fac * adj, 0.0)
+    raise _Unreadable(f"node '{node.name}' ({node.bl_label})")
+
+
+def _textured_color(node, name, notes, textures, scale):
+    """A shader's colour input, textures included: its mean colour (3,); where an image drives
+    it, (pixels, image name, UV map, scale) goes into ``textures``."""
+    sock = node.inputs.get(name)
+    if sock is None:
+        return np.zeros(3)
+    if not sock.is_linked:
+        return _socket_color(node, name, notes)
+    found = []
+    try:
+        value = _color_value(sock, found)
+    except _Unreadable as why:
+        notes.append(f"'{name}' of {node.name} is driven by {why}, which the bake cannot read "
+                     "(its own value is used)")
+        return _socket_color(node, name, notes)
+    value = np.asarray(value, np.float64)
+    if value.ndim == 1:
+        return value
+    mean = value.reshape(-1, 3).mean(axis=0)
+    textures.append((value.astype(np.float32), found[0], found[1], np.asarray(scale, np.float64)))
+    return mean
+
+
 def _socket_float(node, name, notes, default=0.0):
     sock = node.inputs.get(name)
     if sock is None:
@@ -59,43 +231,47 @@ def _socket_float(node, name, notes, default=0.0):
     return float(sock.default_value)
 
 
-def _read_shader(node, notes, depth=0):
+def _read_shader(node, notes, depth=0, textures=None, scale=1.0):
     """(reflectance, emission, transmittance, ok) of the shader tree rooted at ``node``.
 
-    Colours are (3,) float64. ``ok`` is False where the tree holds a shader the bake cannot read.
+    Colours are (3,) float64 (a textured reflectance: its mean). ``ok`` is False where the tree
+    holds a shader the bake cannot read. Images driving a diffuse colour go into ``textures`` as
+    (pixels, image name, UV map, weight): their share of the reflectance is ``weight ×`` image.
     """
     zero = np.zeros(3)
+    textures = [] if textures is None else textures
     if node is None or depth > 16:
         return zero, zero, zero, node is None
     kind = node.bl_idname
     if kind == "NodeReroute":
         link = node.inputs[0].links[0] if node.inputs[0].is_linked else None
-        return _read_shader(link.from_node if link else None, notes, depth + 1)
+        return _read_shader(link.from_node if link else None, notes, depth + 1, textures, scale)
     if kind == "ShaderNodeBsdfPrincipled":
         # Its transmission lobe is specular (glass), not diffuse: it takes light away from the
         # diffuse reflection and is not baked as translucency.
-        base = _socket_color(node, "Base Color", notes)
         metallic = _socket_float(node, "Metallic", notes)
         transmission = _socket_float(node, "Transmission Weight", notes)
-        rho = base * (1 - metallic) * (1 - transmission)
+        k = (1 - metallic) * (1 - transmission)
+        base = _textured_color(node, "Base Color", notes, textures, np.asarray(scale) * k)
+        rho = base * k
         strength = _socket_float(node, "Emission Strength", notes)
         emission = _socket_color(node, "Emission Color", notes) * strength
         return rho, emission, zero, True
     if kind == "ShaderNodeBsdfDiffuse":
-        return _socket_color(node, "Color", notes), zero, zero, True
+        return _textured_color(node, "Color", notes, textures, scale), zero, zero, True
     if kind == "ShaderNodeBsdfTranslucent":
         return zero, zero, _socket_color(node, "Color", notes), True
     if kind == "ShaderNodeEmission":
         return zero, _socket_color(node, "Color", notes) * _socket_float(node, "Strength", notes), zero, True
     if kind in ("ShaderNodeMixShader", "ShaderNodeAddShader"):
         shaders = [s for s in node.inputs if s.type == "SHADER"]
-        parts = [_read_shader(s.links[0].from_node if s.is_linked else None, notes, depth + 1)
-                 for s in shaders]
         if kind == "ShaderNodeAddShader":
             weights = (1.0, 1.0)
         else:
             fac = min(max(_socket_float(node, "Fac", notes, 0.5), 0.0), 1.0)
             weights = (1 - fac, fac)
+        parts = [_read_shader(s.links[0].from_node if s.is_linked else None, notes, depth + 1,
+                              textures, np.asarray(scale) * w) for s, w in zip(shaders, weights)]
         colours = tuple(weights[0] * parts[0][i] + weights[1] * parts[1][i] for i in range(3))
         return (*colours, parts[0][3] and parts[1][3])
     return zero, zero, zero, False
@@ -112,8 +288,11 @@ def _active_output(tree):
     return outs[0] if outs else None
 
 
-def read_material(material):
+def read_material(material, with_texture=False):
     """Reflectance, emitted radiance and diffuse transmittance of a Blender material.
+
+    With ``with_texture`` a fifth value: (AlbedoTexture, UV map name or "" for the default) when
+    an image drives the diffuse colour (``reflectance`` is then the surface's mean), else None.
 
     Returns
     -------
@@ -123,21 +302,37 @@ def read_material(material):
         Reflectance and transmittance are kept non-negative with ``reflectance + transmittance``
         below 1 in every band (scaled down to 0.999 where a band reaches 1; ``problem`` says so).
     """
+    out = _read_material(material)
+    return out if with_texture else out[:4]
+
+
+def _read_material(material):
+    """:func:`read_material` with its texture always returned."""
     zero = np.zeros(3)
     if material is None:
-        return np.array(DEFAULT_REFLECTANCE), zero, zero, None
+        return np.array(DEFAULT_REFLECTANCE), zero, zero, None, None
     fallback = np.array(material.diffuse_color[:3], np.float64)
     tree = material.node_tree
     if tree is None:  # Blender 4.2 with use_nodes off: Cycles shows the viewport colour
-        return fallback, zero, zero, None
+        return fallback, zero, zero, None, None
     out = _active_output(tree)
     if out is None or not out.inputs["Surface"].is_linked:
-        return zero, zero, zero, None   # no surface: black in Cycles
+        return zero, zero, zero, None, None   # no surface: black in Cycles
     notes = []
-    rho, emission, tau, ok = _read_shader(out.inputs["Surface"].links[0].from_node, notes)
+    textures = []
+    rho, emission, tau, ok = _read_shader(out.inputs["Surface"].links[0].from_node, notes,
+                                          textures=textures)
     if not ok:
         return fallback, zero, zero, ("uses shader nodes the bake cannot read; its viewport "
-                                      "display colour is used as diffuse reflectance")
+                                      "display colour is used as diffuse reflectance"), None
+    texture = None
+    if textures:
+        pixels, image, uv_map, weight = textures[0]
+        if len({(t[1], t[2]) for t in textures}) > 1:
+            notes.append(f"has several textures: only image '{image}' varies over the surface "
+                         "(the others are baked by their mean)")
+        texture = (AlbedoTexture(image, pixels, weight, pixels.reshape(-1, 3).mean(axis=0)
+                                 .astype(np.float64)), uv_map)
     rho, tau = np.maximum(rho, 0.0), np.maximum(tau, 0.0)
     total = rho + tau
     over = total >= 1
@@ -150,7 +345,7 @@ def read_material(material):
         else:
             notes.append("reflectance ≥ 1 clamped to 0.999")
     problem = "; ".join(dict.fromkeys(notes)) or None
-    return rho, np.maximum(emission, 0.0), tau, problem
+    return rho, np.maximum(emission, 0.0), tau, problem, texture
 
 
 # --------------------------------------------------------------------------------------------
@@ -215,9 +410,10 @@ def _mesh_local(mesh):
     return co, np.concatenate(out_faces), np.concatenate(out_loops), np.concatenate(out_mat)
 
 
-def _placed(local, matrix):
+def _placed(local, matrix, uv=None):
     """:func:`_mesh_local` arrays moved into the world by ``matrix`` (4, 4): vertices
-    transformed, the winding restored under a mirroring transform."""
+    transformed, the winding restored under a mirroring transform (with the face UVs ``uv``
+    (f, 4, 2), if given: then they are returned fifth)."""
     co, faces, loops, mats = local
     m = np.array(matrix, np.float64)
     world = co @ m[:3, :3].T + m[:3, 3]
@@ -231,6 +427,12 @@ def _placed(local, matrix):
         loops[quad] = loops[quad][:, [0, 3, 2, 1]]
         faces[~quad, :3] = faces[~quad][:, [0, 2, 1]]
         loops[~quad, :3] = loops[~quad][:, [0, 2, 1]]
+        if uv is not None:
+            uv = uv.copy()
+            uv[quad] = uv[quad][:, [0, 3, 2, 1]]
+            uv[~quad, :3] = uv[~quad][:, [0, 2, 1]]
+    if uv is not None:
+        return world, faces, loops, mats, uv
     return world, faces, loops, mats
 
 
@@ -372,14 +574,39 @@ def export_scene(context, selected_only=False):
     def material_row(material):
         key = material.name if material is not None else None
         if key not in mat_index:
-            rho, emission, tau, problem = read_material(material)
+            rho, emission, tau, problem, texture = read_material(material, with_texture=True)
             mat_index[key] = len(mat_rows)
-            mat_rows.append((key or "(no material)", rho, emission, tau))
+            mat_rows.append((key or "(no material)", rho, emission, tau, texture))
             if problem:
                 problems[key] = problem
         return mat_index[key]
 
-    verts, faces, fobj, fmat, floops = [], [], [], [], []
+    def face_uvs(mesh, obj_name, rows, f_mat, loops):
+        """(f, 4, 2) UVs of the faces whose material is textured, in its texture's UV map."""
+        out = None
+        for m in np.unique(rows):
+            texture = mat_rows[m][4]
+            if texture is None:
+                continue
+            uv_name = texture[1]
+            layer = mesh.uv_layers.get(uv_name) if uv_name else next(
+                (l for l in mesh.uv_layers if l.active_render), None)
+            if layer is None:
+                warnings.append(f"Object '{obj_name}' has no UV map "
+                                f"{repr(uv_name) if uv_name else '(none at all)'} for the texture "
+                                f"of material '{mat_rows[m][0]}': baked by the texture's mean")
+                continue
+            uv = np.empty(len(mesh.loops) * 2, np.float64)
+            layer.data.foreach_get("uv", uv)
+            uv = uv.reshape(-1, 2)
+            if out is None:
+                out = np.zeros((len(f_mat), 4, 2))
+            sel = f_mat == m
+            out[sel] = uv[np.maximum(loops[sel], 0)]
+        return out
+
+    verts, faces, fobj, fmat, floops, fuv = [], [], [], [], [], []
+    any_uv = False
     names, refs, targets = [], [], []
     light_recs = []
     prototypes = {}
@@ -402,8 +629,9 @@ def export_scene(context, selected_only=False):
         # Instances of one evaluated mesh (a collection instanced 200 times, geometry-nodes
         # instances) read it once: each instance only places the shared arrays.
         key = obj.data.as_pointer() if inst.is_instance and obj.type == "MESH" else None
+        name = original.name if not inst.is_instance else f"{owner.name}/{original.name}"
         if key is not None and key in prototypes:
-            local, slots = prototypes[key]
+            local, f_mat, uvs = prototypes[key]
         else:
             try:
                 mesh = obj.to_mesh()
@@ -414,18 +642,25 @@ def export_scene(context, selected_only=False):
             try:
                 local = _mesh_local(mesh)
                 slots = [s.material for s in obj.material_slots]
+                rows = np.array([material_row(s) for s in slots] or [material_row(None)], np.int32)
+                f_mat = rows[np.clip(local[3], 0, len(rows) - 1)]
+                uvs = face_uvs(mesh, name, rows, f_mat, local[2])
             finally:
                 obj.to_mesh_clear()
             if key is not None:
-                prototypes[key] = (local, slots)
-        v, f, loops, mi = _placed(local, inst.matrix_world)
+                prototypes[key] = (local, f_mat, uvs)
+        if uvs is not None:
+            v, f, loops, mi, uvs = _placed(local, inst.matrix_world, uvs)
+        else:
+            v, f, loops, mi = _placed(local, inst.matrix_world)
         if len(f) == 0:
             continue
         k = len(names)
-        names.append(original.name if not inst.is_instance else f"{owner.name}/{original.name}")
+        names.append(name)
         refs.append(original)
-        rows = np.array([material_row(s) for s in slots] or [material_row(None)], np.int32)
-        fmat.append(rows[np.clip(mi, 0, len(rows) - 1)])
+        fmat.append(f_mat)
+        fuv.append(uvs if uvs is not None else np.zeros((len(f), 4, 2)))
+        any_uv = any_uv or uvs is not None
         verts.append(v)
         faces.append(np.where(f >= 0, f + offset, -1))
         fobj.append(np.full(len(f), k, np.int32))
@@ -458,9 +693,12 @@ def export_scene(context, selected_only=False):
         raise InvalidGeometryError("Nothing to bake: no visible, render-enabled mesh object is "
                                    "selected (or 'Selected only' is on)")
     geometry = Geometry(np.concatenate(verts), np.concatenate(faces), np.concatenate(fobj),
-                        np.concatenate(fmat), np.concatenate(floops), tuple(names))
+                        np.concatenate(fmat), np.concatenate(floops), tuple(names),
+                        np.concatenate(fuv) if any_uv else None)
+    textures = tuple(r[4][0] if r[4] is not None else None for r in mat_rows)
     materials = Materials(tuple(r[0] for r in mat_rows), np.array([r[1] for r in mat_rows]),
-                          np.array([r[2] for r in mat_rows]), np.array([r[3] for r in mat_rows]))
+                          np.array([r[2] for r in mat_rows]), np.array([r[3] for r in mat_rows]),
+                          textures if any(t is not None for t in textures) else None)
     lights = Lights.concat(light_recs)
     return Export(Scene(geometry, materials, lights, tuple(warnings)), targets, refs)
 

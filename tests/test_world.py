@@ -123,3 +123,33 @@ def test_portal_without_world_light_warns():
     assert any("Portal" in w for w in export.scene.warnings)
     portal = export.scene.lights.portal > 0
     assert portal.sum() == 1 and np.all(export.scene.lights.power[portal] == 0)
+
+
+def test_sun_patch_through_the_window_is_placed_as_in_cycles():
+    # A sun shining in through the window: the lit patch on the floor — its corners above half
+    # the floor's brightest — agrees with Cycles' corner by corner, except within two grid cells
+    # of Cycles' patch edge (the issue's "edges within 2 elements").
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    demo.black_world(scene)
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    objects = demo.window_objects(12, sun=(3.0, (0.3, -0.8, -0.5)))
+    floor = next(o for o in objects if o.name == "Floor")
+    report = radiosity_baker.bake(side_output="FRONT")
+    assert report.unshot_fraction < 0.02
+    mine = corner_radiance(floor) @ np.array([0.2126, 0.7152, 0.0722])
+    theirs = cycles_oracle.bake_corner_radiance([floor], 16, seed=3)["Floor"] @ \
+        np.array([0.2126, 0.7152, 0.0722])
+    pos = np.array([floor.data.vertices[l.vertex_index].co[:2] for l in floor.data.loops])
+    lit_mine, lit_theirs = mine > 0.5 * mine.max(), theirs > 0.5 * theirs.max()
+    assert 20 < lit_theirs.sum() < len(pos) / 2       # a patch, not the whole floor
+    cell = 3.0 / 12
+    for k in np.flatnonzero(lit_mine != lit_theirs):
+        other = pos[lit_theirs != lit_theirs[k]]
+        assert np.min(np.linalg.norm(other - pos[k], axis=1)) <= 2 * cell + 1e-9
+    centre = lambda lit, w: (pos[lit] * w[lit, None]).sum(axis=0) / w[lit].sum()
+    assert np.linalg.norm(centre(lit_mine, mine) - centre(lit_theirs, theirs)) < cell
+    assert abs(lit_mine.sum() / lit_theirs.sum() - 1) < 0.1
+    # The patch's brightness too: the lit corners' mean within 5 %.
+    assert abs(mine[lit_theirs].mean() / theirs[lit_theirs].mean() - 1) < 0.05
