@@ -75,7 +75,7 @@ def _draw_quality(layout, context):
     layout.use_property_decorate = False
     col = layout.column()
     for name in ("patch_size", "visibility_samples", "light_samples", "world_samples",
-                 "form_factor_method"):
+                 "auto_portals", "form_factor_method"):
         col.prop(props, name)
     if props.form_factor_method == "HEMICUBE":
         col.prop(props, "hemicube_resolution")

@@ -27,6 +27,10 @@ def setting_props():
             name="World Samples", description="Rays per receiver for the World's light from "
             "directions no portal covers (mark windows with Portal area lights: less noise)",
             default=_DEFAULT.world_samples, min=1, max=16384),
+        "auto_portals": BoolProperty(
+            name="Find Windows", description="Under world light, make holes in flat surfaces "
+            "(windows cut in walls) portals, unless the scene has Portal lights",
+            default=_DEFAULT.auto_portals),
         "unshot_threshold": FloatProperty(
             name="Stop at Unshot", description="Stop when the unshot energy falls below this "
             "fraction of the emitted energy", default=_DEFAULT.unshot_threshold * 100, min=0.001,
@@ -161,6 +165,7 @@ def core_settings(values):
         visibility_samples=int(values["visibility_samples"]),
         light_samples=int(values["light_samples"]),
         world_samples=int(values["world_samples"]),
+        auto_portals=bool(values["auto_portals"]),
         unshot_threshold=float(values["unshot_threshold"]) / 100.0,
         max_shots=int(values["max_shots"]),
         max_seconds=float(values["max_seconds"]),

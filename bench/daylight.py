@@ -6,10 +6,11 @@ The scene is :func:`core.demo_scenes.window_room` (3 × 3 × 2.4 m, a 1 × 1 m o
 uniform white World of strength 1. The reference is Cycles' radiance at every corner (the
 image-bake oracle of ``tests/cycles_oracle.py``, ``--ref-spp`` samples per texel × 2 seeds, with a
 portal in the opening: Cycles is unbiased either way, the portal lowers its noise), cached in
-``bench/.cache``. Our bakes: with a portal (the opening's light sampled by its exact form factor
-and ``light_samples`` shadow rays), and without one at several ``world_samples`` (the sky found
-by cosine-weighted rays). Printed per run: wall time, luminance relative RMSE over every corner,
-the same corrected for the reference's noise, and the run's rays.
+``bench/.cache``. Our bakes: with a portal light (the opening's light sampled by its exact form
+factor and ``light_samples`` shadow rays); the default, where the opening is found in the wall
+and sampled as a portal (``core.portals``); and with no portal at several ``world_samples``
+(the sky found by cosine-weighted rays). Printed per run: wall time, luminance relative RMSE
+over every corner, the same corrected for the reference's noise, and the run's rays.
 """
 import argparse
 import os
@@ -66,8 +67,9 @@ def main(argv=None):
     print(f"Reference noise σ = {noise:.2%}")
     print("| run | seconds | error | corrected | rays |")
     print("|---|---:|---:|---:|---:|")
-    runs = [("portal", True, {})] + [(f"no portal, {n} world samples", False,
-                                      {"world_samples": n}) for n in args.world_samples]
+    runs = ([("portal light", True, {}), ("opening found in the wall (default)", False, {})]
+            + [(f"no portal (Find Windows off), {n} world samples", False,
+                {"world_samples": n, "auto_portals": False}) for n in args.world_samples])
     for label, portal, kw in runs:
         objects = window(portal)
         t = time.perf_counter()

@@ -372,7 +372,8 @@ def _point_irradiance(result, points, normals, caster, offset, samples, rng, rot
     E = _emitter_irradiance(h, points, normals, caster, offset, samples, rng)
     if len(scene.lights):
         E += direct_irradiance(scene.lights, points, normals, caster, offset, samples, rng,
-                               far=10.0 * h.diagonal, rotation=rotation, world_samples=samples)
+                               far=10.0 * h.diagonal, rotation=rotation, world_samples=samples,
+                               environment=scene.environment)
     return E
 
 

@@ -108,15 +108,24 @@ def _through_portal(lights, j, org, dirs):
 
 
 def world_irradiance(lights, points, normals, caster, offset, samples, world_samples, rng, far,
-                     rotation=None):
-    """(r,) irradiance per unit radiance of a uniform world at oriented points.
+                     rotation=None, environment=None):
+    """(r, 3) irradiance per unit strength of the world at oriented points.
 
-    ``π ×`` (the portals' visible analytic form factors + the cosine-weighted share of
-    ``world_samples`` rays that escape without passing through a portal). A ray escapes when it
-    hits nothing within ``far``.
+    A uniform world (radiance 1 in every band): ``π ×`` (the portals' visible analytic form
+    factors + the cosine-weighted share of ``world_samples`` rays that escape without passing
+    through a portal). With an ``environment`` map each escaping ray (through a portal or not)
+    carries the map's radiance along it instead of 1. A ray escapes when it hits nothing within
+    ``far``.
     """
     n_pts = len(points)
-    E = np.zeros(n_pts)
+    E = np.zeros((n_pts, 3))
+
+    def seen(d, free):
+        # (k, 3) radiance of escaping rays along unit directions d (k, 3).
+        if environment is None:
+            return np.repeat(free[:, None].astype(np.float64), 3, axis=1)
+        return environment.radiance(d) * free[:, None]
+
     origin = points + normals * offset
     portals = np.flatnonzero((lights.kind == AREA) & (lights.portal > 0))
     for j in portals:
@@ -141,8 +150,9 @@ def world_irradiance(lights, points, normals, caster, offset, samples, world_sam
         d = tgt - origin[idx][:, None, :]
         d /= np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-300)
         org = np.repeat(origin[idx], samples, axis=0)
-        vis = caster.visible(org, org + far * d.reshape(-1, 3)).reshape(len(idx), samples)
-        E[idx] += np.pi * F * vis.mean(axis=1)
+        d = d.reshape(-1, 3)
+        L = seen(d, caster.visible(org, org + far * d)).reshape(len(idx), samples, 3)
+        E[idx] += np.pi * F[:, None] * L.mean(axis=1)
     if world_samples <= 0:
         return E
     base = stratified_unit_square(world_samples, rng)
@@ -154,12 +164,12 @@ def world_irradiance(lights, points, normals, caster, offset, samples, world_sam
         free = caster.visible(org, org + far * d)
         for j in portals:
             free &= ~_through_portal(lights, j, org, d)
-        E[a:b] += np.pi * free.reshape(b - a, world_samples).mean(axis=1)
+        E[a:b] += np.pi * seen(d, free).reshape(b - a, world_samples, 3).mean(axis=1)
     return E
 
 
 def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far, rotation=None,
-                      per_light=False, world_samples=64):
+                      per_light=False, world_samples=64, environment=None):
     """Irradiance from every Blender light at oriented points.
 
     Parameters
@@ -180,6 +190,8 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
 
     world_samples : int
         Cosine-weighted rays per point for the world's light outside the portals.
+    environment : Environment or None
+        The world's map, for WORLD lights with a ``band``.
     per_light : bool
         Return each light's irradiance per unit of its ``power`` instead (colour-free: a relight
         with new colours or strengths multiplies it by the new powers).
@@ -190,6 +202,7 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
     """
     unit = np.zeros((len(points), len(lights)))
     origin = points + normals * offset
+    world = None
     for i in range(len(lights)):
         kind = lights.kind[i]
         if kind in (POINT, SPOT):
@@ -243,8 +256,11 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
             vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), n_s).mean(axis=1)
             unit[idx, i] += cos_r[idx] * vis
         elif kind == WORLD:
-            unit[:, i] += world_irradiance(lights, points, normals, caster, offset, samples,
-                                           world_samples, rng, far, rotation)
+            if world is None:     # every WORLD light (the bands of one map) shares the rays
+                world = world_irradiance(lights, points, normals, caster, offset, samples,
+                                         world_samples, rng, far, rotation,
+                                         environment if lights.band.any() else None)
+            unit[:, i] += world[:, max(int(lights.band[i]) - 1, 0)]
         elif kind == AREA:
             if lights.portal[i] > 0:
                 continue      # a portal only steers the world's light

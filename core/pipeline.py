@@ -8,6 +8,7 @@ import numpy as np
 
 from .hierarchy import Hierarchy, build_hierarchy, refine, with_materials
 from .lights import direct_irradiance, light_irradiance
+from .portals import with_openings
 from .raycast import RayCaster
 from .scene import Scene, validate
 from .settings import BakeSettings
@@ -308,7 +309,8 @@ def _direct(scene, h, caster, settings, tol, receivers=None, salt=1):
     return direct_irradiance(scene.lights, h.receiver_point[idx], h.receiver_normal[idx], caster,
                              tol.ray_offset * h.diagonal, settings.light_samples, rng,
                              far=10.0 * h.diagonal, per_light=True,
-                             world_samples=settings.world_samples)
+                             world_samples=settings.world_samples,
+                             environment=scene.environment)
 
 
 #: Settings a relight may change: they steer the solve, not the geometry-dependent work.
@@ -339,6 +341,8 @@ def geometry_key(scene: Scene, settings: BakeSettings) -> str:
             continue
         arr = np.ascontiguousarray(getattr(lights, name))
         digest.update(name.encode() + arr.tobytes())
+    if scene.environment is not None:     # its strength may change; its image may not
+        digest.update(np.ascontiguousarray(scene.environment.pixels).tobytes())
     for name in sorted(BakeSettings.__dataclass_fields__):
         if name not in RELIGHT_FREE:
             digest.update(f"{name}={getattr(settings, name)!r};".encode())
@@ -539,6 +543,11 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     relight = cache is not None and cache.caster is not None and cache.key == key
     scene, more = validate(scene, settings.skip_degenerate, tol)
     warnings += more
+    if settings.auto_portals:
+        # Holes in planar surfaces under world light become portals (core.portals).
+        lights, _ = with_openings(scene.lights, scene.geometry, scene.diagonal,
+                                  auto_sizes(scene, settings)[0] ** 2)
+        scene = replace(scene, lights=lights)
     full = scene
     coincident = coincident_faces(scene.geometry, scene.diagonal, tol)
     scene, more = _drop_coincident(scene, coincident)

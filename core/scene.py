@@ -152,6 +152,9 @@ class Lights:
         falloff" (a disc facing the receiver: ``E = I cosθ / (d² + r²)``), 0 for a sphere
     portal : (l,) float64 — 1 for an area light marked as a portal (Cycles' *Portal*): it emits
         nothing itself; the world's light through its opening is sampled on it (from its −Z side)
+    band : (l,) float64 — for the WORLD lights of an environment map (:class:`Environment`),
+        1, 2 or 3: the RGB band each carries (its ``power`` is the strength in that band); 0
+        for every other light
     """
 
     names: Tuple[str, ...] = ()
@@ -169,6 +172,7 @@ class Lights:
     size_v: np.ndarray = field(default_factory=lambda: np.zeros(0))
     soft_falloff: np.ndarray = field(default_factory=lambda: np.zeros(0))
     portal: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    band: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __len__(self) -> int:
         return len(self.names)
@@ -192,6 +196,31 @@ class Lights:
 
 
 @dataclass(frozen=True)
+class Environment:
+    """The World's background as an equirectangular radiance map (an Environment Texture).
+
+    Attributes
+    ----------
+    name : str — the image's name
+    pixels : (H, W, 3) float32 — linear radiance per unit strength; row 0 at the bottom
+        (Blender's pixel order), Cycles' mapping of a world direction d:
+        ``u = ½ − atan2(d_y, d_x) / 2π``, ``v = 1 − acos(d_z) / π``
+    """
+
+    name: str
+    pixels: np.ndarray
+
+    def radiance(self, d):
+        """(k, 3) the map's radiance seen along unit directions ``d`` (k, 3) (nearest pixel)."""
+        H, W = self.pixels.shape[:2]
+        u = 0.5 - np.arctan2(d[:, 1], d[:, 0]) / (2 * np.pi)
+        v = 1.0 - np.arccos(np.clip(d[:, 2], -1.0, 1.0)) / np.pi
+        x = np.floor(u * W).astype(np.int64) % W
+        y = np.clip(np.floor(v * H).astype(np.int64), 0, H - 1)
+        return self.pixels[y, x].astype(np.float64)
+
+
+@dataclass(frozen=True)
 class Scene:
     """Everything the engine needs from the exported scene."""
 
@@ -200,6 +229,9 @@ class Scene:
     lights: Lights = field(default_factory=Lights)
     #: Messages collected by the exporter (unreadable materials, unsupported features).
     warnings: Tuple[str, ...] = ()
+    #: The World's environment map, when its background is one (its WORLD lights carry the
+    #: strength per band).
+    environment: Optional[Environment] = None
 
     @property
     def diagonal(self) -> float:

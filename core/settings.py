@@ -32,6 +32,9 @@ class BakeSettings:
         Cosine-weighted rays per receiver for the World's light from directions outside every
         portal (openings nobody marked, the outside of a building); noise ∝ 1/√n where a receiver
         sees the sky through a small opening: mark windows with portals instead.
+    auto_portals : bool
+        Under world light, make every hole found in a planar surface (a window cut in a wall) a
+        portal, unless the scene has portals of its own (:mod:`core.portals`).
     unshot_threshold : float
         Stop shooting when unshot power falls below this fraction of the power first emitted
         (mesh emission plus first reflection of Blender lights).
@@ -121,6 +124,7 @@ class BakeSettings:
     visibility_samples: int = 16
     light_samples: int = 16
     world_samples: int = 64
+    auto_portals: bool = True
     unshot_threshold: float = 0.01
     max_shots: int = 100000
     max_seconds: float = 600.0

@@ -12,8 +12,8 @@ import numpy as np
 
 from ..core.errors import InvalidGeometryError, RadiosityError
 from ..core.textures import AlbedoTexture
-from ..core.scene import (AREA, DISK, ELLIPSE, POINT, RECTANGLE, SPOT, SQUARE, SUN, WORLD, Geometry,
-                          Lights, Materials, Scene)
+from ..core.scene import (AREA, DISK, ELLIPSE, POINT, RECTANGLE, SPOT, SQUARE, SUN, WORLD,
+                          Environment, Geometry, Lights, Materials, Scene)
 
 #: Blender 5.x deprecates ``use_nodes`` (node trees are always used); 4.2 still honours it.
 _NODES_ALWAYS = bpy.app.version >= (5, 0, 0)
@@ -501,43 +501,56 @@ def _light_record(blender_object, matrix, warnings):
 
 
 def _world_record(scene):
-    """(light record or None, warning or None) for the scene's World.
+    """(light records or None, warning or None, Environment or None) for the scene's World.
 
     A uniform background — the world colour without nodes, or a Background shader with unlinked
-    Colour and Strength — becomes a WORLD light of radiance colour × strength. Anything driving
-    the background (Sky or Environment Texture, other nodes) is not read yet: it is left out with
-    a warning, never guessed.
+    Colour and Strength — becomes a WORLD light of radiance colour × strength. An equirectangular
+    Environment Texture on the Background's Colour (default coordinates) becomes an
+    :class:`Environment` and three WORLD lights, one per band, of power strength. Anything else
+    driving the background (a Sky Texture, other nodes) is not read: it is left out with a
+    warning, never guessed.
     """
     world = scene.world
     if world is None:
-        return None, None
+        return None, None, None
     radiance = np.array(world.color[:3], np.float64)
     tree = world.node_tree if _uses_nodes(world) else None
     if tree is not None:
         outs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputWorld"]
         out = next((n for n in outs if n.is_active_output), outs[0] if outs else None)
         if out is None or not out.inputs["Surface"].is_linked:
-            return None, None
+            return None, None, None
         node = out.inputs["Surface"].links[0].from_node
         c = node.inputs.get("Color") if node.bl_idname == "ShaderNodeBackground" else None
         st = node.inputs.get("Strength") if c is not None else None
+        env = c.links[0].from_node if c is not None and c.is_linked else None
+        if (env is not None and env.bl_idname == "ShaderNodeTexEnvironment" and not st.is_linked
+                and env.projection == "EQUIRECTANGULAR" and env.image is not None
+                and not env.inputs["Vector"].is_linked):
+            try:
+                pixels = _image_pixels(env.image)
+            except _Unreadable as why:
+                return None, (f"World '{world.name}': {why}; the world's light is left out"), None
+            strength = float(st.default_value)
+            recs = [dict(names=f"World '{world.name}' ({band})", kind=WORLD,
+                         power=strength * np.eye(3)[k], band=float(k + 1), shape=SQUARE)
+                    for k, band in enumerate(("red", "green", "blue"))]
+            return recs, None, Environment(env.image.name, pixels)
         if c is None or c.is_linked or st.is_linked:
             what = (f"its Background is driven by a '{c.links[0].from_node.name}' node"
                     if c is not None and c.is_linked else
                     f"its surface is a '{node.name}' node" if c is None else
                     "its Background strength is driven by a node")
-            return None, (f"World '{world.name}': {what}; only a uniform background colour is "
-                          "baked yet, so the world's light is left out (set a plain colour to "
-                          "include it)")
+            return None, (f"World '{world.name}': {what}; only a uniform background colour or "
+                          "an Environment Texture (equirectangular, default coordinates) is "
+                          "baked, so the world's light is left out"), None
         radiance = np.array(c.default_value[:3], np.float64) * float(st.default_value)
     if not (radiance > 0).any():
-        return None, None
+        return None, None, None
     if not np.isfinite(radiance).all():
-        return None, f"World '{world.name}' has a non-finite colour or strength; it is left out"
-    rec = dict(names=f"World '{world.name}'", kind=WORLD, position=np.zeros(3),
-               direction=np.array([0.0, 0.0, -1.0]), axis_u=np.array([1.0, 0, 0]),
-               axis_v=np.array([0, 1.0, 0]), power=radiance, shape=SQUARE)
-    return rec, None
+        return None, (f"World '{world.name}' has a non-finite colour or strength; it is left "
+                      "out"), None
+    return [dict(names=f"World '{world.name}'", kind=WORLD, power=radiance, shape=SQUARE)], None, None
 
 
 class Export:
@@ -678,11 +691,11 @@ def export_scene(context, selected_only=False):
     if problems:
         for key, why in problems.items():
             warnings.append(f"Material '{key}' {why}")
-    world_light, world_note = _world_record(scene)
+    world_lights, world_note, environment = _world_record(scene)
     if world_note:
         warnings.append(world_note)
-    if world_light is not None:
-        light_recs.append(world_light)
+    if world_lights is not None:
+        light_recs += world_lights
     elif any(r.get("portal") for r in light_recs):
         warnings.append("Portal lights do nothing without world light (a world colour or "
                         "strength above 0)")
@@ -700,7 +713,7 @@ def export_scene(context, selected_only=False):
                           np.array([r[2] for r in mat_rows]), np.array([r[3] for r in mat_rows]),
                           textures if any(t is not None for t in textures) else None)
     lights = Lights.concat(light_recs)
-    return Export(Scene(geometry, materials, lights, tuple(warnings)), targets, refs)
+    return Export(Scene(geometry, materials, lights, tuple(warnings), environment), targets, refs)
 
 
 def mesh_loops_of(blender_object, depsgraph):

@@ -9,6 +9,7 @@ import radiosity_baker
 from radiosity_baker.core import BakeSettings
 from radiosity_baker.core import demo_scenes as ds
 from radiosity_baker.core.lights import world_irradiance
+from radiosity_baker.core.portals import find_openings
 from radiosity_baker.core.raycast import RayCaster
 from radiosity_baker.core.scene import AREA, RECTANGLE, WORLD, Lights
 from radiosity_baker.operators import adapter, demo
@@ -57,11 +58,40 @@ def test_window_room_with_portal_matches_cycles(cycles_window):
     assert not any("World" in w for w in report.warnings)
 
 
-def test_window_room_without_portal_is_unbiased(cycles_window):
-    # Without a portal the sky is found by cosine-weighted rays: noisier per corner (the window
-    # is a small part of each hemisphere), but every wall's mean agrees with Cycles.
+def test_window_found_in_the_wall_matches_cycles(cycles_window):
+    # No portal light: the opening is found in the back wall (core.portals) and sampled as one.
+    ref, noise = cycles_window
+    objects, values, report = ours(portal=False)
+    err = relative_rmse(values, ref)
+    # Measured: 2.1 %, as with the portal light.
+    assert err < 0.05, (err, noise)
+
+
+def test_openings_are_holes_in_flat_surfaces():
+    specs, mats = ds.window_room(6)
+    scene = ds.to_scene(specs, mats)
+    found = find_openings(scene.geometry, scene.diagonal, 0.01)
+    assert len(found) == 1
+    centre, u, v, su, sv, normal = found[0]
+    w = ds.WINDOW
+    assert np.allclose(centre, w["centre"], atol=1e-9)
+    assert sorted([su, sv]) == pytest.approx(sorted([w["width"], w["height"]]))
+    assert abs(abs(normal[1]) - 1) < 1e-9
+    # A closed room, a lone floor (only an outer border) and the Cornell box's walls: none.
+    closed = ds.to_scene(*ds.shadow_room(3, 3))
+    assert find_openings(closed.geometry, closed.diagonal, 0.01) == []
+    floor = ds.to_scene([specs[0]], mats)
+    assert find_openings(floor.geometry, floor.diagonal, 0.01) == []
+    # A hole smaller than the threshold is not worth its rays.
+    assert find_openings(scene.geometry, scene.diagonal, 1.5) == []
+
+
+def test_window_room_without_any_portal_is_unbiased(cycles_window):
+    # With no portal at all (Find Windows off) the sky is found by cosine-weighted rays:
+    # noisier per corner (the window is a small part of each hemisphere), but every wall's
+    # mean agrees with Cycles.
     ref, _ = cycles_window
-    objects, values, _ = ours(portal=False)
+    objects, values, _ = ours(portal=False, auto_portals=False)
     off = 0
     for o in objects:
         n = len(o.data.loops)
@@ -153,3 +183,57 @@ def test_sun_patch_through_the_window_is_placed_as_in_cycles():
     assert abs(lit_mine.sum() / lit_theirs.sum() - 1) < 0.1
     # The patch's brightness too: the lit corners' mean within 5 %.
     assert abs(mine[lit_theirs].mean() / theirs[lit_theirs].mean() - 1) < 0.05
+
+
+def environment_scene(world_samples_image=(64, 32)):
+    """A 4 × 4 m floor with a 1 m box under an equirectangular sky: warm light from +x, cool
+    from −x above the horizon, a dark ground below (a float image built per Cycles' mapping)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    W, H = world_samples_image
+    u = (np.arange(W) + 0.5) / W
+    v = (np.arange(H) + 0.5) / H
+    phi = -2 * np.pi * u[None, :] + np.pi
+    theta = -np.pi * v[:, None] + np.pi
+    d = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
+                  np.cos(theta) + 0 * phi], axis=-1)                       # (H, W, 3)
+    warm, cool, ground = np.array([1.0, 0.8, 0.6]), np.array([0.1, 0.2, 0.4]), np.array([0.05] * 3)
+    px = np.where((d[..., 2] < 0)[..., None], ground, np.where((d[..., 0] > 0)[..., None], warm, cool))
+    image = bpy.data.images.new("Sky", W, H, float_buffer=True)
+    image.pixels.foreach_set(np.concatenate([px, np.ones((H, W, 1))], axis=2).astype(np.float32).ravel())
+    world = demo.uniform_world(scene, strength=2.0)
+    tree = world.node_tree
+    env = tree.nodes.new("ShaderNodeTexEnvironment")
+    env.image = image
+    tree.links.new(env.outputs["Color"], tree.nodes["Background"].inputs["Color"])
+    floor = ds.MeshSpec("Floor", *ds.grid_quad([(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)], 8, 8),
+                        "Wall")
+    box = ds.box_mesh("Box", (-0.5, -0.5, 0.0), (0.5, 0.5, 1.0), "Wall", 4, open_bottom=True)
+    return demo.build_specs([floor, box], {"Wall": ((0.7, 0.7, 0.7), (0.0, 0.0, 0.0))})
+
+
+def test_environment_map_lights_like_cycles():
+    objects = environment_scene()
+    export = adapter.export_scene(bpy.context)
+    assert export.scene.environment is not None
+    assert (export.scene.lights.kind == WORLD).sum() == 3
+    assert not export.scene.warnings
+    radiosity_baker.bake(side_output="FRONT", world_samples=256)
+    mine = stacked(objects, {o.name: corner_radiance(o) for o in objects})
+    a = stacked(objects, cycles_oracle.bake_corner_radiance(objects, 32, seed=1))
+    b = stacked(objects, cycles_oracle.bake_corner_radiance(objects, 32, seed=2))
+    ref, noise = 0.5 * (a + b), relative_rmse(a, b) / 2
+    err = relative_rmse(mine, ref)
+    # Measured: 1.6 % against a reference of 0.8 % noise (1.4 % corrected); means within 0.1 %.
+    assert np.sqrt(max(err ** 2 - noise ** 2, 0.0)) < 0.05, (err, noise)
+    # The map's direction: the box's +x side is lit warm, its −x side cool, as in Cycles.
+    box = next(o for o in objects if o.name == "Box")
+    n = np.array([p.normal[:] for p in box.data.polygons])
+    faces = np.array([p.index for p in box.data.polygons for _ in p.loop_indices])
+    values = corner_radiance(box)
+    plus, minus = n[faces, 0] > 0.9, n[faces, 0] < -0.9
+    warm_side = values[plus, 0].mean() / values[plus, 2].mean()
+    cool_side = values[minus, 0].mean() / values[minus, 2].mean()
+    assert warm_side > 1.3 > cool_side, (warm_side, cool_side)
