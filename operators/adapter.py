@@ -500,15 +500,72 @@ def _light_record(blender_object, matrix, warnings):
     return rec
 
 
+#: Equirectangular size of a World rendered by Cycles (a background its nodes do not give
+#: directly: a Sky Texture, a Mapping node, mixes), and its samples per pixel.
+WORLD_PROBE_SIZE = (256, 128)
+WORLD_PROBE_SAMPLES = 16
+
+
+def _render_world(world):
+    """The World's background as an equirectangular radiance map (H, W, 3) float32, rendered
+    by Cycles in a temporary scene with a panoramic camera oriented so that its image uses
+    Cycles' own environment mapping (see :class:`core.scene.Environment`); the user's scenes
+    are not touched."""
+    import math
+    import os
+    import tempfile
+    W, H = WORLD_PROBE_SIZE
+    probe = bpy.data.scenes.new("RB World Probe")
+    cam_data = bpy.data.cameras.new("RB World Probe")
+    cam = bpy.data.objects.new("RB World Probe", cam_data)
+    path = os.path.join(tempfile.mkdtemp(prefix="rb_world_"), "world.exr")
+    image = None
+    try:
+        probe.world = world
+        probe.render.engine = "CYCLES"
+        probe.cycles.device = "CPU"
+        probe.cycles.samples = WORLD_PROBE_SAMPLES
+        probe.cycles.use_adaptive_sampling = False
+        probe.cycles.use_denoising = False
+        probe.cycles.pixel_filter_type = "BOX"
+        probe.cycles.filter_width = 1.0
+        probe.render.resolution_x, probe.render.resolution_y = W, H
+        probe.render.resolution_percentage = 100
+        probe.render.image_settings.file_format = "OPEN_EXR"
+        probe.render.image_settings.color_depth = "32"
+        probe.render.filepath = path
+        cam_data.type = "PANO"
+        cam_data.panorama_type = "EQUIRECTANGULAR"
+        cam.rotation_euler = (math.pi / 2, 0.0, -math.pi / 2)
+        probe.collection.objects.link(cam)
+        probe.camera = cam
+        bpy.ops.render.render(write_still=True, scene=probe.name)
+        image = bpy.data.images.load(path)
+        px = np.empty(W * H * image.channels, np.float32)
+        image.pixels.foreach_get(px)
+        return px.reshape(H, W, image.channels)[..., :3].copy()
+    finally:
+        if image is not None:
+            bpy.data.images.remove(image)
+        bpy.data.objects.remove(cam)
+        bpy.data.cameras.remove(cam_data)
+        bpy.data.scenes.remove(probe)
+        try:
+            os.remove(path)
+            os.rmdir(os.path.dirname(path))
+        except OSError:
+            pass
+
+
 def _world_record(scene):
     """(light records or None, warning or None, Environment or None) for the scene's World.
 
     A uniform background — the world colour without nodes, or a Background shader with unlinked
     Colour and Strength — becomes a WORLD light of radiance colour × strength. An equirectangular
     Environment Texture on the Background's Colour (default coordinates) becomes an
-    :class:`Environment` and three WORLD lights, one per band, of power strength. Anything else
-    driving the background (a Sky Texture, other nodes) is not read: it is left out with a
-    warning, never guessed.
+    :class:`Environment` and three WORLD lights, one per band, of power strength. Any other
+    background (a Sky Texture, a Mapping node, mixes) is rendered by Cycles into such a map
+    (:func:`_render_world`), so it is what Cycles would show.
     """
     world = scene.world
     if world is None:
@@ -537,13 +594,21 @@ def _world_record(scene):
                     for k, band in enumerate(("red", "green", "blue"))]
             return recs, None, Environment(env.image.name, pixels)
         if c is None or c.is_linked or st.is_linked:
-            what = (f"its Background is driven by a '{c.links[0].from_node.name}' node"
-                    if c is not None and c.is_linked else
-                    f"its surface is a '{node.name}' node" if c is None else
-                    "its Background strength is driven by a node")
-            return None, (f"World '{world.name}': {what}; only a uniform background colour or "
-                          "an Environment Texture (equirectangular, default coordinates) is "
-                          "baked, so the world's light is left out"), None
+            # A Sky Texture, a Mapping node, a mix...: Cycles renders the background for us.
+            try:
+                pixels = _render_world(world)
+            except RuntimeError as why:
+                return None, (f"World '{world.name}': its background could not be rendered "
+                              f"({why}); the world's light is left out"), None
+            if not np.isfinite(pixels).all():
+                return None, (f"World '{world.name}': its background renders non-finite "
+                              "values; the world's light is left out"), None
+            if not (pixels > 0).any():
+                return None, None, None
+            recs = [dict(names=f"World '{world.name}' ({band})", kind=WORLD,
+                         power=np.eye(3)[k], band=float(k + 1), shape=SQUARE)
+                    for k, band in enumerate(("red", "green", "blue"))]
+            return recs, None, Environment(f"{world.name} (rendered)", pixels)
         radiance = np.array(c.default_value[:3], np.float64) * float(st.default_value)
     if not (radiance > 0).any():
         return None, None, None

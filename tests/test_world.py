@@ -132,17 +132,33 @@ def test_open_sky_irradiance_is_pi_times_radiance():
     assert np.allclose(E, np.pi, rtol=1e-3)
 
 
-def test_textured_world_is_left_out_with_a_warning():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    world = demo.uniform_world(scene)
-    tree = world.node_tree
+def sky_scene():
+    """The floor and box of :func:`environment_scene` under a Sky Texture (no sun disc)."""
+    objects = environment_scene()
+    tree = bpy.context.scene.world.node_tree
     sky = tree.nodes.new("ShaderNodeTexSky")
+    sky.sun_disc = False
+    sky.sun_elevation = 0.5
     tree.links.new(sky.outputs["Color"], tree.nodes["Background"].inputs["Color"])
-    demo.window_objects(4)
+    tree.nodes["Background"].inputs["Strength"].default_value = 0.5
+    return objects
+
+
+def test_sky_texture_is_rendered_and_lights_like_cycles():
+    # A background the exporter cannot read node by node is rendered by Cycles into an
+    # equirectangular map: what Cycles' own rays see.
+    objects = sky_scene()
+    before = (len(bpy.data.scenes), len(bpy.data.cameras), len(bpy.data.images))
     export = adapter.export_scene(bpy.context)
-    assert not (export.scene.lights.kind == WORLD).any()
-    assert any(f"World '{world.name}'" in w and "left out" in w for w in export.scene.warnings)
+    assert (len(bpy.data.scenes), len(bpy.data.cameras), len(bpy.data.images)) == before
+    assert export.scene.environment is not None and not export.scene.warnings
+    radiosity_baker.bake(side_output="FRONT", world_samples=256)
+    mine = stacked(objects, {o.name: corner_radiance(o) for o in objects})
+    a = stacked(objects, cycles_oracle.bake_corner_radiance(objects, 32, seed=1))
+    b = stacked(objects, cycles_oracle.bake_corner_radiance(objects, 32, seed=2))
+    ref, noise = 0.5 * (a + b), relative_rmse(a, b) / 2
+    err = relative_rmse(mine, ref)
+    assert np.sqrt(max(err ** 2 - noise ** 2, 0.0)) < 0.05, (err, noise)
 
 
 def test_portal_without_world_light_warns():
