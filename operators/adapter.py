@@ -510,7 +510,7 @@ def _render_world(world):
     """The World's background as an equirectangular radiance map (H, W, 3) float32, rendered
     by Cycles in a temporary scene with a panoramic camera oriented so that its image uses
     Cycles' own environment mapping (see :class:`core.scene.Environment`); the user's scenes
-    are not touched."""
+    are not touched (a *Render Result* image the file already had shows this render after)."""
     import math
     import os
     import tempfile
@@ -520,6 +520,7 @@ def _render_world(world):
     cam = bpy.data.objects.new("RB World Probe", cam_data)
     path = os.path.join(tempfile.mkdtemp(prefix="rb_world_"), "world.exr")
     image = None
+    had_result = any(i.type == "RENDER_RESULT" for i in bpy.data.images)
     try:
         probe.world = world
         probe.render.engine = "CYCLES"
@@ -547,6 +548,9 @@ def _render_world(world):
     finally:
         if image is not None:
             bpy.data.images.remove(image)
+        if not had_result:   # the render made Blender's "Render Result" image: not ours to keep
+            for img in [i for i in bpy.data.images if i.type == "RENDER_RESULT"]:
+                bpy.data.images.remove(img)
         bpy.data.objects.remove(cam)
         bpy.data.cameras.remove(cam_data)
         bpy.data.scenes.remove(probe)

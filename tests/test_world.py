@@ -91,7 +91,8 @@ def test_window_room_without_any_portal_is_unbiased(cycles_window):
     # noisier per corner (the window is a small part of each hemisphere), but every wall's
     # mean agrees with Cycles.
     ref, _ = cycles_window
-    objects, values, _ = ours(portal=False, auto_portals=False)
+    # (No subdivision: the cosine rays' noise would split elements it has no business with.)
+    objects, values, _ = ours(portal=False, auto_portals=False, max_depth=0)
     off = 0
     for o in objects:
         n = len(o.data.loops)
@@ -172,12 +173,12 @@ def test_portal_without_world_light_warns():
 
 
 def test_sun_patch_through_the_window_is_placed_as_in_cycles():
-    # A sun shining in through the window: the lit patch on the floor — its corners above half
-    # the floor's brightest — agrees with Cycles' corner by corner, except within two grid cells
-    # of Cycles' patch edge (the issue's "edges within 2 elements").
+    # A sun shining in through the window, under the white sky: the lit patch on the floor —
+    # its corners above half the floor's brightest — agrees with Cycles' corner by corner, except
+    # within two grid cells of Cycles' patch edge (the issue's "edges within 2 elements").
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
-    demo.black_world(scene)
+    demo.uniform_world(scene)
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     objects = demo.window_objects(12, sun=(3.0, (0.3, -0.8, -0.5)))
