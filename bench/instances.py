@@ -3,7 +3,7 @@
 Run: ``.venv/bin/python -m bench.instances [--chairs 200] [--bake]``
 
 The chair (seat, back, four legs: 6 closed boxes, ``--resolution`` cells per metre) is one
-object in its own collection; the hall (a 30 × 20 × 4 m room with two ceiling lamps) holds it
+object in its own collection; the hall (a 30 × 20 × 4 m room, two 2 m area lights) holds it
 either as ``--chairs`` collection-instance empties or as that many full copies of the object
 (each with its own mesh). Printed per variant: the export's wall time, its peak memory (resident
 memory above what the process held before, sampled every 5 ms), faces exported, and with
@@ -24,8 +24,7 @@ from radiosity_baker.operators import adapter, demo
 from bench.speed import PeakMemory
 
 CHAIR_MATERIALS = {"Wall": ((0.7, 0.7, 0.7), (0.0, 0.0, 0.0)),
-                   "Blue": ((0.15, 0.25, 0.6), (0.0, 0.0, 0.0)),
-                   "Lamp": ((0.0, 0.0, 0.0), (20.0, 19.0, 17.0))}
+                   "Blue": ((0.15, 0.25, 0.6), (0.0, 0.0, 0.0))}
 
 
 def chair_specs(resolution):
@@ -54,10 +53,14 @@ def hall(chairs, resolution, instanced):
     demo.black_world(scene)
     walls = ds.room_walls((30.0, 20.0, 4.0))
     specs = [ds.MeshSpec(n, *ds.grid_quad(c, 12, 8), "Wall") for n, c in walls.items()]
-    for i, x in enumerate((10.0, 20.0)):
-        c = np.array([(x - 1, 9, 3.99), (x - 1, 11, 3.99), (x + 1, 11, 3.99), (x + 1, 9, 3.99)])
-        specs.append(ds.MeshSpec(f"Lamp{i}", c, np.array([[0, 1, 2, 3]]), "Lamp"))
     demo.build_specs(specs, CHAIR_MATERIALS)
+    for i, x in enumerate((10.0, 20.0)):
+        data = bpy.data.lights.new(f"Lamp{i}", "AREA")
+        data.size = 2.0
+        data.energy = 4000.0
+        lamp = bpy.data.objects.new(f"Lamp{i}", data)
+        lamp.location = (x, 10.0, 3.9)
+        scene.collection.objects.link(lamp)
     chair_spec = _merged(chair_specs(resolution), "Chair")
     chair = demo.build_specs([chair_spec], {"Blue": CHAIR_MATERIALS["Blue"]})[0]
     cols = int(math.ceil(math.sqrt(chairs * 1.5)))
@@ -106,7 +109,7 @@ def main(argv=None):
         del export
         if args.bake:
             t = time.perf_counter()
-            report = radiosity_baker.bake(solver="AUTO")
+            report = radiosity_baker.bake(solver="AUTO", relight="OFF")
             print(f"    bake {time.perf_counter() - t:.1f} s: {report.summary()}", flush=True)
 
 

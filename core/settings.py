@@ -123,7 +123,7 @@ class BakeSettings:
     patch_size: Optional[float] = None
     visibility_samples: int = 16
     light_samples: int = 16
-    world_samples: int = 64
+    world_samples: int = 256
     auto_portals: bool = True
     unshot_threshold: float = 0.01
     max_shots: int = 100000
@@ -222,19 +222,19 @@ class BakeSettings:
 PRESETS = {
     "PREVIEW": ("Preview", "seconds: coarse subdivision, few samples, stops at 5 % unshot",
                 dict(unshot_threshold=0.05, max_depth=1, light_samples=8, visibility_samples=4,
-                     world_samples=16,
+                     world_samples=64,
                      lightmap_density=16.0, lightmap_samples=16, lightmap_supersampling=1)),
     "MEDIUM": ("Medium", "the defaults: subdivision depth 3, stops at 1 % unshot",
                dict(unshot_threshold=0.01, max_depth=3, light_samples=16, visibility_samples=16,
-                    world_samples=64,
+                    world_samples=256,
                     lightmap_density=32.0, lightmap_samples=64, lightmap_supersampling=4)),
     "HIGH": ("High", "finer shadows and less noise: depth 4, stops at 0.3 % unshot",
              dict(unshot_threshold=0.003, max_depth=4, light_samples=64, visibility_samples=32,
-                  world_samples=256,
+                  world_samples=1024,
                   lightmap_density=64.0, lightmap_samples=128, lightmap_supersampling=4)),
     "PRODUCTION": ("Production", "final bakes: depth 5, stops at 0.1 % unshot, many samples",
                    dict(unshot_threshold=0.001, max_depth=5, light_samples=256,
-                        visibility_samples=64, world_samples=1024, lightmap_density=128.0,
+                        visibility_samples=64, world_samples=4096, lightmap_density=128.0,
                         lightmap_samples=256,
                         lightmap_supersampling=8)),
 }
