@@ -1,15 +1,12 @@
 """Textured albedo: an Image Texture driving the diffuse colour (through colour nodes) gives
 every element the texture's mean over its area; a checker floor bleeds like Cycles'."""
 import numpy as np
-import pytest
 
 import bpy
 
 import radiosity_baker
-from radiosity_baker.core import BakeSettings
 from radiosity_baker.core import demo_scenes as ds
 from radiosity_baker.core.hierarchy import build_hierarchy
-from radiosity_baker.core.pipeline import auto_sizes
 from radiosity_baker.core.scene import Geometry, Materials, Scene
 from radiosity_baker.core.textures import AlbedoTexture, element_albedo
 from radiosity_baker.operators import adapter, demo

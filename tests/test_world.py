@@ -6,7 +6,6 @@ import pytest
 import bpy
 
 import radiosity_baker
-from radiosity_baker.core import BakeSettings
 from radiosity_baker.core import demo_scenes as ds
 from radiosity_baker.core.lights import world_irradiance
 from radiosity_baker.core.portals import find_openings
