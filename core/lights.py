@@ -107,6 +107,32 @@ def _through_portal(lights, j, org, dirs):
     return (t > 0) & (denom < 0) & inside
 
 
+def _area_samples(lights, j, points, normals, samples, rng, rotation):
+    """The points in front of area light (or portal) ``j`` that see it, their analytic form
+    factors to it and ``samples`` stratified points on it each: (idx (k,), F (k,), targets
+    (k, s, 3)), or None when no point sees it."""
+    poly = area_light_polygon(lights, j)
+    # One-sided: only points on the light's −Z side are lit.
+    front = (points - lights.position[j]) @ lights.direction[j] > 0
+    idx = np.flatnonzero(front)
+    if len(idx) == 0:
+        return None
+    F = point_polygon_form_factor(points[idx], normals[idx],
+                                  np.broadcast_to(poly, (len(idx),) + poly.shape))
+    sel = F > 0
+    idx, F = idx[sel], F[sel]
+    if len(idx) == 0:
+        return None
+    uv = _rotated(stratified_unit_square(samples, rng), idx, rotation)
+    if lights.shape[j] in (DISK, ELLIPSE):
+        st = _disk_samples(uv.reshape(-1, 2)).reshape(uv.shape) * 0.5
+    else:
+        st = uv - 0.5
+    tgt = (lights.position[j] + st[..., 0:1] * lights.axis_u[j] * lights.size_u[j]
+           + st[..., 1:2] * lights.axis_v[j] * lights.size_v[j])
+    return idx, F, tgt
+
+
 def world_irradiance(lights, points, normals, caster, offset, samples, world_samples, rng, far,
                      rotation=None, environment=None):
     """(r, 3) irradiance per unit strength of the world at oriented points.
@@ -129,24 +155,10 @@ def world_irradiance(lights, points, normals, caster, offset, samples, world_sam
     origin = points + normals * offset
     portals = np.flatnonzero((lights.kind == AREA) & (lights.portal > 0))
     for j in portals:
-        poly = area_light_polygon(lights, j)
-        front = (points - lights.position[j]) @ lights.direction[j] > 0
-        idx = np.flatnonzero(front)
-        if len(idx) == 0:
+        got = _area_samples(lights, j, points, normals, samples, rng, rotation)
+        if got is None:
             continue
-        F = point_polygon_form_factor(points[idx], normals[idx],
-                                      np.broadcast_to(poly, (len(idx),) + poly.shape))
-        sel = F > 0
-        idx, F = idx[sel], F[sel]
-        if len(idx) == 0:
-            continue
-        uv = _rotated(stratified_unit_square(samples, rng), idx, rotation)
-        if lights.shape[j] in (DISK, ELLIPSE):
-            st = _disk_samples(uv.reshape(-1, 2)).reshape(uv.shape) * 0.5
-        else:
-            st = uv - 0.5
-        tgt = (lights.position[j] + st[..., 0:1] * lights.axis_u[j] * lights.size_u[j]
-               + st[..., 1:2] * lights.axis_v[j] * lights.size_v[j])
+        idx, F, tgt = got
         d = tgt - origin[idx][:, None, :]
         d /= np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-300)
         org = np.repeat(origin[idx], samples, axis=0)
@@ -267,25 +279,10 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
             area = area_light_area(lights, i)
             if not area > 0:
                 continue
-            poly = area_light_polygon(lights, i)
-            # One-sided: only points on the light's −Z side are lit.
-            front = (points - lights.position[i]) @ lights.direction[i] > 0
-            idx = np.flatnonzero(front)
-            if len(idx) == 0:
+            got = _area_samples(lights, i, points, normals, samples, rng, rotation)
+            if got is None:
                 continue
-            F = point_polygon_form_factor(points[idx], normals[idx],
-                                          np.broadcast_to(poly, (len(idx),) + poly.shape))
-            sel = F > 0
-            idx, F = idx[sel], F[sel]
-            if len(idx) == 0:
-                continue
-            uv = _rotated(stratified_unit_square(samples, rng), idx, rotation)
-            if lights.shape[i] in (DISK, ELLIPSE):
-                st = _disk_samples(uv.reshape(-1, 2)).reshape(uv.shape) * 0.5
-            else:
-                st = uv - 0.5
-            tgt = (lights.position[i] + st[..., 0:1] * lights.axis_u[i] * lights.size_u[i]
-                   + st[..., 1:2] * lights.axis_v[i] * lights.size_v[i])
+            idx, F, tgt = got
             tgt = tgt + lights.direction[i] * offset
             org = np.repeat(origin[idx], samples, axis=0)
             vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), samples).mean(axis=1)
