@@ -66,6 +66,13 @@ _NEAR = 1.5
 #: base) is neither averaged away nor lost to a single unlucky ray.
 _NEAR_SPLIT_F = 0.01
 _NEAR_DEPTH = 6
+#: An emitter's pair whose probe rays all agree is refined with the full light samples only when
+#: its unoccluded share of the receiver's direct light from emitting patches is at least this.
+#: Why: one bright lamp's missed penumbra is visible noise at full strength, but a floor of many
+#: luminaires would refine every pair of every lamp with every receiver, through every wall
+#: (the 20-room floor plan: 161 M rays instead of 40 M), for shares of a few per cent whose
+#: independent errors average out.
+_EMITTER_SHARE = 1.0 / 16.0
 _UNIT_QUAD = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 _UNIT_TRI = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
 
@@ -250,6 +257,7 @@ class _Rows:
         # not sampled less for being small, and it sets its shadows with the light samples.
         self.emitter = h.patch_emission.max(axis=1) > 0
         self.samples[self.emitter] = max(settings.visibility_samples, settings.light_samples)
+        self.emitter_light = _emitter_light(h, self.emitter)
 
     def reset_counts(self):
         """Start a solve's statistics (rows computed, their time, rays skipped) from zero."""
@@ -728,6 +736,9 @@ class _Rows:
         shaded = np.bincount(pair, ~self._pair_clear(r_idx[far][pair], elem),
                              minlength=len(far)) > 0
         emitting = self.emitter[shooters[s_loc[far]]] & shaded
+        if self.emitter_light is not None and emitting.any():
+            own = f[far] * (h.patch_emission[shooters[s_loc[far]]] @ LUMINANCE)
+            emitting &= own >= _EMITTER_SHARE * self.emitter_light[r_idx[far]]
         partial = (mixed | emitting) & (k_full[s_loc[far]] > counts)
         if partial.any():
             sel = np.flatnonzero(partial[pair])
@@ -819,6 +830,30 @@ class _Rows:
                    n_elem[c:d].astype(np.int32), n_val[c:d].astype(np.float64))
             fresh[int(p)] = row
         return fresh
+
+
+def _emitter_light(h, emitter, chunk=1 << 16):
+    """(R,) each receiver's unoccluded direct light from the emitting patches (Σ F·L luminance,
+    point-source form factors bounded by 1) — what an emitter's share is measured against; None
+    with one emitting patch or none (every share is then whole)."""
+    em = np.flatnonzero(emitter)
+    if len(em) < 2:
+        return None
+    poly = h.patch_polygon[em]
+    c = np.where(h.patch_is_quad[em, None], poly.mean(axis=1), poly[:, :3].mean(axis=1))
+    n_s, A = h.patch_normal[em], h.patch_area[em]
+    lum = h.patch_emission[em] @ LUMINANCE
+    cc, cn = np.einsum("kj,kj->k", c, c), np.einsum("kj,kj->k", c, n_s)
+    x, n_r = h.receiver_point, h.receiver_normal
+    out = np.empty(h.n_receivers)
+    for a in range(0, h.n_receivers, chunk):
+        xa, na = x[a:a + chunk], n_r[a:a + chunk]
+        # d = c − x: d·d, d·n_r and −d·n_s as matrix products, (chunk, k) each.
+        r2 = np.maximum(cc[None] + np.einsum("rj,rj->r", xa, xa)[:, None] - 2.0 * (xa @ c.T), 0.0)
+        cr = np.maximum(na @ c.T - np.einsum("rj,rj->r", xa, na)[:, None], 0.0)
+        cs = np.maximum(xa @ n_s.T - cn[None], 0.0)
+        out[a:a + chunk] = (A * cr * cs / (np.pi * r2 * r2 + A * r2 + 1e-300)) @ lum
+    return out
 
 
 def _corner_weights(h):
