@@ -79,6 +79,34 @@ def _rotated(uv, idx, rotation):
     return (uv[None] + rotation[idx][:, None, :]) % 1.0
 
 
+#: A point whose light samples disagree (it lies in a penumbra) casts this many times the light
+#: samples again. Why: the samples form one stratified pattern, and across a penumbra the share
+#: of it that a point sees moves in steps of 1/samples — an error of up to a sixteenth of the
+#: light at the default 16, the same sign over a whole stretch of the penumbra (a lamp shade's
+#: rim on the wall: up to 40 % there against Cycles). Only penumbra points pay for it.
+_PENUMBRA_MORE = 4
+
+
+def _visible_share(caster, origin, idx, targets, samples, rng, rotation):
+    """(len(idx),) share of a light's sample points that each point ``idx`` sees from ``origin``;
+    ``targets(sub, uv)`` gives the (len(sub), s, 3) ray ends of points ``idx[sub]`` for
+    unit-square samples ``uv`` (len(sub), s, 2). Points in a penumbra get a second pattern of
+    ``_PENUMBRA_MORE × samples`` on top."""
+    uv = _rotated(stratified_unit_square(samples, rng), idx, rotation)
+    tgt = targets(np.arange(len(idx)), uv)
+    vis = caster.visible(np.repeat(origin[idx], samples, axis=0),
+                         tgt.reshape(-1, 3)).reshape(len(idx), samples).mean(axis=1)
+    part = np.flatnonzero((vis > 0) & (vis < 1))
+    if len(part) and samples > 1:
+        m = samples * _PENUMBRA_MORE
+        uv = _rotated(stratified_unit_square(m, rng), idx[part], rotation)
+        tgt = targets(part, uv)
+        more = caster.visible(np.repeat(origin[idx[part]], m, axis=0),
+                              tgt.reshape(-1, 3)).reshape(len(part), m).mean(axis=1)
+        vis[part] = (vis[part] * samples + more * m) / (samples + m)
+    return vis
+
+
 def _cosine_directions(uv, normals):
     """Cosine-weighted unit directions (n, s, 3) about ``normals`` (n, 3) from ``uv`` (n, s, 2)."""
     r = np.sqrt(uv[..., 0])
@@ -111,6 +139,17 @@ def _area_samples(lights, j, points, normals, samples, rng, rotation):
     """The points in front of area light (or portal) ``j`` that see it, their analytic form
     factors to it and ``samples`` stratified points on it each: (idx (k,), F (k,), targets
     (k, s, 3)), or None when no point sees it."""
+    got = _area_facing(lights, j, points, normals)
+    if got is None:
+        return None
+    idx, F = got
+    uv = _rotated(stratified_unit_square(samples, rng), idx, rotation)
+    return idx, F, _area_points(lights, j, uv)
+
+
+def _area_facing(lights, j, points, normals):
+    """(idx (k,), F (k,)): the points in front of area light ``j`` with a form factor to it,
+    or None."""
     poly = area_light_polygon(lights, j)
     # One-sided: only points on the light's −Z side are lit.
     front = (points - lights.position[j]) @ lights.direction[j] > 0
@@ -123,14 +162,17 @@ def _area_samples(lights, j, points, normals, samples, rng, rotation):
     idx, F = idx[sel], F[sel]
     if len(idx) == 0:
         return None
-    uv = _rotated(stratified_unit_square(samples, rng), idx, rotation)
+    return idx, F
+
+
+def _area_points(lights, j, uv):
+    """(..., 3) points on area light ``j`` at unit-square samples ``uv`` (..., 2)."""
     if lights.shape[j] in (DISK, ELLIPSE):
         st = _disk_samples(uv.reshape(-1, 2)).reshape(uv.shape) * 0.5
     else:
         st = uv - 0.5
-    tgt = (lights.position[j] + st[..., 0:1] * lights.axis_u[j] * lights.size_u[j]
-           + st[..., 1:2] * lights.axis_v[j] * lights.size_v[j])
-    return idx, F, tgt
+    return (lights.position[j] + st[..., 0:1] * lights.axis_u[j] * lights.size_u[j]
+            + st[..., 1:2] * lights.axis_v[j] * lights.size_v[j])
 
 
 def world_irradiance(lights, points, normals, caster, offset, samples, world_samples, rng, far,
@@ -227,25 +269,43 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
                 intensity = intensity * spot_attenuation(
                     np.einsum("ij,j->i", -w, lights.direction[i]) / np.maximum(d, 1e-300),
                     lights.spot_size[i], lights.spot_blend[i])
-            lit = (cos_r > 0) & (intensity > 0) & (d > lights.radius[i])
+            r_i = lights.radius[i]
+            # The light's disc (it faces the point) reaches this far above and below the point's
+            # tangent plane around its centre's height h: lit while part of it is above.
+            h = cos_r * d
+            reach = r_i * np.sqrt(np.maximum(1.0 - cos_r * cos_r, 0.0))
+            lit = (h > -reach) & (intensity > 0) & (d > r_i)
             idx = np.flatnonzero(lit)
             if len(idx) == 0:
                 continue
-            if lights.radius[i] > 0:
-                n_s = samples
-                uv = _rotated(stratified_unit_square(n_s, rng), idx, rotation)
-                disk = _disk_samples(uv.reshape(-1, 2)).reshape(len(idx), n_s, 2) * lights.radius[i]
-                dirs = w[idx] / d[idx, None]
-                u, v = _orthonormal(dirs)
-                tgt = (lights.position[i] + disk[:, :, 0:1] * u[:, None] + disk[:, :, 1:2] * v[:, None])
+            if r_i > 0:
+                u, v = _orthonormal(w[idx] / d[idx, None])
+
+                def disk(sub, uv, u=u, v=v, r=r_i, c=lights.position[i]):
+                    xy = _disk_samples(uv.reshape(-1, 2)).reshape(uv.shape) * r
+                    return c + xy[..., 0:1] * u[sub, None] + xy[..., 1:2] * v[sub, None]
+
+                vis = _visible_share(caster, origin, idx, disk, samples, rng, rotation)
+                # A disc across the horizon (a lamp's pole just under its bulb): each sample's
+                # own cosine, the part under the horizon dark, instead of the centre's.
+                cross = np.flatnonzero(np.abs(h[idx]) < reach[idx])
+                if len(cross):
+                    m = samples * (1 + _PENUMBRA_MORE)
+                    tgt = disk(cross, _rotated(stratified_unit_square(m, rng), idx[cross], rotation))
+                    ray = tgt - origin[idx[cross]][:, None, :]
+                    cos_s = np.maximum(np.einsum("ksj,kj->ks", ray, normals[idx[cross]]), 0.0) \
+                        / np.maximum(np.linalg.norm(ray, axis=-1), 1e-300)
+                    seen = caster.visible(np.repeat(origin[idx[cross]], m, axis=0),
+                                          tgt.reshape(-1, 3)).reshape(len(cross), m)
+                    vis = vis * np.maximum(cos_r[idx], 0.0)
+                    vis[cross] = (cos_s * seen).mean(axis=1)
+                else:
+                    vis = vis * cos_r[idx]
             else:
-                n_s = 1
-                tgt = np.broadcast_to(lights.position[i], (len(idx), 1, 3))
-            org = np.repeat(origin[idx], n_s, axis=0)
-            vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), n_s).mean(axis=1)
-            falloff = d2[idx] + lights.soft_falloff[i] * lights.radius[i] ** 2
-            e = intensity[idx] * cos_r[idx] / falloff * vis
-            unit[idx, i] += e
+                vis = caster.visible(origin[idx], np.broadcast_to(lights.position[i],
+                                                                  (len(idx), 3))) * cos_r[idx]
+            falloff = d2[idx] + lights.soft_falloff[i] * r_i ** 2
+            unit[idx, i] += intensity[idx] / falloff * vis
         elif kind == SUN:
             to_sun = -lights.direction[i]
             cos_r = normals @ to_sun
@@ -254,18 +314,17 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
                 continue
             half = lights.radius[i] / 2
             if half > 0:
-                n_s = samples
-                uv = _rotated(stratified_unit_square(n_s, rng), idx, rotation)
-                disk = _disk_samples(uv.reshape(-1, 2)).reshape(len(idx), n_s, 2) * np.tan(half)
                 u, v = _orthonormal(to_sun[None, :])
-                dirs = to_sun[None, None, :] + disk[..., 0:1] * u + disk[..., 1:2] * v
-                dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+
+                def cone(sub, uv, u=u, v=v, t=np.tan(half), to_sun=to_sun):
+                    xy = _disk_samples(uv.reshape(-1, 2)).reshape(uv.shape) * t
+                    dirs = to_sun + xy[..., 0:1] * u + xy[..., 1:2] * v
+                    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+                    return origin[idx[sub]][:, None, :] + far * dirs
+
+                vis = _visible_share(caster, origin, idx, cone, samples, rng, rotation)
             else:
-                n_s = 1
-                dirs = np.broadcast_to(to_sun, (len(idx), 1, 3))
-            tgt = origin[idx][:, None, :] + far * dirs
-            org = np.repeat(origin[idx], n_s, axis=0)
-            vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), n_s).mean(axis=1)
+                vis = caster.visible(origin[idx], origin[idx] + far * to_sun)
             unit[idx, i] += cos_r[idx] * vis
         elif kind == WORLD:
             if world is None:     # every WORLD light (the bands of one map) shares the rays
@@ -279,13 +338,15 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
             area = area_light_area(lights, i)
             if not area > 0:
                 continue
-            got = _area_samples(lights, i, points, normals, samples, rng, rotation)
+            got = _area_facing(lights, i, points, normals)
             if got is None:
                 continue
-            idx, F, tgt = got
-            tgt = tgt + lights.direction[i] * offset
-            org = np.repeat(origin[idx], samples, axis=0)
-            vis = caster.visible(org, tgt.reshape(-1, 3)).reshape(len(idx), samples).mean(axis=1)
+            idx, F = got
+
+            def on_light(sub, uv, j=i):
+                return _area_points(lights, j, uv) + lights.direction[j] * offset
+
+            vis = _visible_share(caster, origin, idx, on_light, samples, rng, rotation)
             # Radiance P / (π A) per unit power: E = π L F · visible.
             unit[idx, i] += F * vis / area
     return unit if per_light else light_irradiance(unit, lights)
