@@ -79,32 +79,60 @@ def _rotated(uv, idx, rotation):
     return (uv[None] + rotation[idx][:, None, :]) % 1.0
 
 
-#: A point whose light samples disagree (it lies in a penumbra) casts this many times the light
-#: samples again. Why: the samples form one stratified pattern, and across a penumbra the share
+#: A point whose light samples disagree (it lies in a penumbra) is measured again with this many
+#: times the light samples. Why: the samples form one stratified pattern, and across a penumbra the share
 #: of it that a point sees moves in steps of 1/samples — an error of up to a sixteenth of the
 #: light at the default 16, the same sign over a whole stretch of the penumbra (a lamp shade's
 #: rim on the wall: up to 40 % there against Cycles). Only penumbra points pay for it.
-_PENUMBRA_MORE = 4
+_PENUMBRA_MORE = 8
+#: …but with at most this many samples (lightmap texels already cast many).
+_PENUMBRA_MAX = 256
 
 
-def _visible_share(caster, origin, idx, targets, samples, rng, rotation):
+def _visible_share(caster, origin, idx, targets, samples, rng, rotation, rim=None):
     """(len(idx),) share of a light's sample points that each point ``idx`` sees from ``origin``;
     ``targets(sub, uv)`` gives the (len(sub), s, 3) ray ends of points ``idx[sub]`` for
-    unit-square samples ``uv`` (len(sub), s, 2). Points in a penumbra get a second pattern of
-    ``_PENUMBRA_MORE × samples`` on top."""
+    unit-square samples ``uv`` (len(sub), s, 2). Points in a penumbra are measured again with a
+    finer pattern of ``_PENUMBRA_MORE × samples``.
+
+    ``rim`` (n, 2): unit-square points on the light's outline. A point whose samples all agree
+    but whose view of the outline does not is in a penumbra too: the sliver of a light that
+    shows past an edge (or hides behind one) lies along its outline, where a stratified
+    pattern of 16 can miss it whole (a wall above a lamp shade, lit by the top of the bulb)."""
     uv = _rotated(stratified_unit_square(samples, rng), idx, rotation)
     tgt = targets(np.arange(len(idx)), uv)
     vis = caster.visible(np.repeat(origin[idx], samples, axis=0),
                          tgt.reshape(-1, 3)).reshape(len(idx), samples).mean(axis=1)
-    part = np.flatnonzero((vis > 0) & (vis < 1))
-    if len(part) and samples > 1:
-        m = samples * _PENUMBRA_MORE
+    mixed = (vis > 0) & (vis < 1)
+    if rim is not None and samples > 1:
+        agree = np.flatnonzero(~mixed)
+        if len(agree):
+            ends = targets(agree, _rotated(rim, idx[agree], rotation))
+            seen = caster.visible(np.repeat(origin[idx[agree]], len(rim), axis=0),
+                                  ends.reshape(-1, 3)).reshape(len(agree), len(rim)).mean(axis=1)
+            mixed[agree] = seen != vis[agree]
+    part = np.flatnonzero(mixed)
+    m = min(samples * _PENUMBRA_MORE, _PENUMBRA_MAX)
+    if len(part) and m > samples:
         uv = _rotated(stratified_unit_square(m, rng), idx[part], rotation)
         tgt = targets(part, uv)
         more = caster.visible(np.repeat(origin[idx[part]], m, axis=0),
                               tgt.reshape(-1, 3)).reshape(len(part), m).mean(axis=1)
-        vis[part] = (vis[part] * samples + more * m) / (samples + m)
+        vis[part] = more          # the coarse pattern's steps would bias the sum
     return vis
+
+
+def _rim(samples, disc):
+    """(samples, 2) unit-square points evenly along a light's outline: the unit circle of
+    :func:`_disk_samples` (``disc``) or the square's perimeter."""
+    t = (np.arange(samples) + 0.5) / samples
+    if disc:
+        return np.stack([np.full(samples, 1.0 - 1e-9), t], axis=1)
+    s = 4.0 * t
+    e, f = np.floor(s).astype(int), s % 1.0
+    return np.select([e[:, None] == k for k in range(4)],
+                     [np.stack(c, axis=1) for c in ((f, 0 * f), (1 + 0 * f, f), (1 - f, 1 + 0 * f),
+                                                    (0 * f, 1 - f))])
 
 
 def _cosine_directions(uv, normals):
@@ -285,12 +313,13 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
                     xy = _disk_samples(uv.reshape(-1, 2)).reshape(uv.shape) * r
                     return c + xy[..., 0:1] * u[sub, None] + xy[..., 1:2] * v[sub, None]
 
-                vis = _visible_share(caster, origin, idx, disk, samples, rng, rotation)
+                vis = _visible_share(caster, origin, idx, disk, samples, rng, rotation,
+                                     _rim(samples, True))
                 # A disc across the horizon (a lamp's pole just under its bulb): each sample's
                 # own cosine, the part under the horizon dark, instead of the centre's.
                 cross = np.flatnonzero(np.abs(h[idx]) < reach[idx])
                 if len(cross):
-                    m = samples * (1 + _PENUMBRA_MORE)
+                    m = max(samples, min(samples * _PENUMBRA_MORE, _PENUMBRA_MAX))
                     tgt = disk(cross, _rotated(stratified_unit_square(m, rng), idx[cross], rotation))
                     ray = tgt - origin[idx[cross]][:, None, :]
                     cos_s = np.maximum(np.einsum("ksj,kj->ks", ray, normals[idx[cross]]), 0.0) \
@@ -322,7 +351,8 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
                     dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
                     return origin[idx[sub]][:, None, :] + far * dirs
 
-                vis = _visible_share(caster, origin, idx, cone, samples, rng, rotation)
+                vis = _visible_share(caster, origin, idx, cone, samples, rng, rotation,
+                                     _rim(samples, True))
             else:
                 vis = caster.visible(origin[idx], origin[idx] + far * to_sun)
             unit[idx, i] += cos_r[idx] * vis
@@ -346,7 +376,8 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
             def on_light(sub, uv, j=i):
                 return _area_points(lights, j, uv) + lights.direction[j] * offset
 
-            vis = _visible_share(caster, origin, idx, on_light, samples, rng, rotation)
+            vis = _visible_share(caster, origin, idx, on_light, samples, rng, rotation,
+                                     _rim(samples, lights.shape[i] in (DISK, ELLIPSE)))
             # Radiance P / (π A) per unit power: E = π L F · visible.
             unit[idx, i] += F * vis / area
     return unit if per_light else light_irradiance(unit, lights)
