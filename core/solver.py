@@ -893,9 +893,23 @@ def _entries(got, w, reachable, ev):
 def _incident(got, corner_values, w, reachable, ev, R):
     """(R, 3) Σ F·L over the rows ``got``: what each receiver gathers (radiance units, before
     reflection) from shooters whose element corners carry ``corner_values`` (E, 4, 3)."""
-    idx, elem, coef = _entries(got, w, reachable, ev)
-    weights = np.einsum("nk,nkc->nc", coef, corner_values[elem])
-    return np.stack([np.bincount(idx, weights[:, c], minlength=R) for c in range(3)], axis=1)
+    # Far entries gather their element's w-weighted mean (3 values an entry, not 4 corners × 3);
+    # near entries their own corner coefficients, as :func:`_entries` has them.
+    far_r = np.concatenate([g[0] for g in got])
+    far_e = np.concatenate([g[1] for g in got])
+    far_f = np.concatenate([g[2] for g in got])
+    near = [g for g in got if len(g[3])]
+    elem_mean = np.einsum("ek,ekc->ec", w, corner_values)
+    out = np.empty((R, 3))
+    weights = far_f[:, None] * elem_mean[far_e]
+    if near:
+        idx, elem, coef = _entries([(g[0][:0], g[1][:0], g[2][:0], g[3], g[4], g[5]) for g in near],
+                                   w, reachable, ev)
+        far_r = np.concatenate([far_r, idx])
+        weights = np.concatenate([weights, np.einsum("nk,nkc->nc", coef, corner_values[elem])])
+    for c in range(3):
+        out[:, c] = np.bincount(far_r, weights[:, c], minlength=R)
+    return out
 
 
 def scatter(h, incident):

@@ -51,3 +51,65 @@ def test_light_type_matches_cycles(fresh_blend, case):
     err = relative_rmse(ours, ref)
     print(f"{case}: luminance relative RMSE vs Cycles {err:.4f}; {report.summary()}")
     assert err <= 0.05
+
+
+def _shaded_bulb(wall_corners, resolution):
+    """A wall beside a bulb (a sphere light, r = 5 cm) inside an open black tube shade: the
+    shade's rims cast soft shadows across the wall, and their slivers of light."""
+    from radiosity_baker.core.demo_scenes import grid_quad, tube
+    from radiosity_baker.operators.demo import black_world, mesh_object, new_material
+
+    wall = mesh_object("Wall", *grid_quad(wall_corners, *resolution),
+                       new_material("White", (0.8, 0.8, 0.8)))
+    v, f = tube((0.0, 0.5), 0.16, 1.5, 1.75, segments=24, rings=2)
+    mesh_object("Shade", v, f, new_material("Black", (0.0, 0.0, 0.0)))
+    black_world(__import__("bpy").context.scene)
+    scenes.add_light("POINT", (0.0, 0.5, 1.62), energy=40.0, shadow_soft_size=0.05)
+    return wall
+
+
+def test_lamp_shade_penumbra_matches_cycles(fresh_blend):
+    """Across the shade's soft shadows the default 16 light samples are not enough: one
+    stratified pattern moved in steps of 1/16 (a band 40 % off Cycles) and missed the sliver of
+    bulb over the top rim whole (a black band where Cycles has light). Penumbra points are
+    measured again, finer, and points whose view of the light's outline disagrees with their
+    samples count as penumbra (before: 15 % relative RMSE here)."""
+    import radiosity_baker
+
+    wall = _shaded_bulb([(0.6, 1.25, 2.8), (0.6, 1.25, 1.0), (0.6, -0.25, 1.0), (0.6, -0.25, 2.8)],
+                        (6, 7))
+    assert wall.data.polygons[0].normal.x < 0          # faces the lamp
+    radiosity_baker.bake(side_output="FRONT")
+    ours = corner_radiance(wall)
+    ref = cycles_oracle.bake_corner_radiance([wall], samples=128)["Wall"]
+    err = relative_rmse(ours, ref)
+    print(f"lamp shade penumbra: relative RMSE vs Cycles {err:.4f}")
+    assert err <= 0.06
+    # The band over the top rim, lit only by the bulb's top: lit in both.
+    z = np.array([wall.data.vertices[l.vertex_index].co.z for l in wall.data.loops])
+    band = np.abs(z - 2.029) < 0.01
+    assert (ref[band].mean(axis=1) > 0.05).all() and (ours[band].mean(axis=1) > 0.05).all()
+
+
+def test_sphere_light_across_the_horizon_matches_cycles(fresh_blend):
+    """A vertical face just under a bulb (a lamp's pole): the sphere light's centre is below the
+    face's horizon, its top above — lit by that top, as in Cycles (it was black)."""
+    import radiosity_baker
+    from radiosity_baker.core.demo_scenes import grid_quad
+    from radiosity_baker.operators.demo import black_world, mesh_object, new_material
+
+    # Faces +x, 2.5 cm off the bulb's axis, its top 17 cm under the bulb's centre.
+    face = mesh_object("Pole", *grid_quad([(0.025, -0.05, 1.3), (0.025, 0.05, 1.3),
+                                           (0.025, 0.05, 1.45), (0.025, -0.05, 1.45)], 2, 3),
+                       new_material("White", (0.8, 0.8, 0.8)))
+    assert face.data.polygons[0].normal.x > 0
+    black_world(__import__("bpy").context.scene)
+    scenes.add_light("POINT", (0.0, 0.0, 1.62), energy=40.0, shadow_soft_size=0.05)
+    radiosity_baker.bake(side_output="FRONT")
+    ours = corner_radiance(face)
+    ref = cycles_oracle.bake_corner_radiance([face], samples=128)["Pole"]
+    top = np.array([face.data.vertices[l.vertex_index].co.z for l in face.data.loops]) > 1.44
+    print(f"horizon: top corners ours {ours[top].mean():.4f}, Cycles {ref[top].mean():.4f}")
+    assert ref[top].mean() > 0
+    assert abs(ours[top].mean() / ref[top].mean() - 1) < 0.05
+    assert relative_rmse(ours, ref) <= 0.08
