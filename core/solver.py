@@ -1437,14 +1437,23 @@ _GATHER_RAYS_PER_SAMPLE = 16
 _OPENNESS_RAYS = 16
 
 
-def _table_incident(table, Le, R):
-    """(R, 3) Σ val · Le[col] over a ray table — CSR parts (row, start, col, val) — for radiance
-    Le at its columns: one gather and one segmented sum per part, all three bands at once."""
+def _table_incident(table, Le, R, pool=None):
+    """(R, 3) Σ val · Le[col] over a ray table — CSR parts (row, start, col, val) of disjoint
+    rows — for radiance Le at its columns: one gather and one segmented sum per part, all three
+    bands at once; the parts split over ``pool``'s threads (numpy releases the GIL)."""
     out = np.zeros((R, 3))
     Le32 = np.ascontiguousarray(Le, dtype=np.float32)
-    for row, start, col, val in table:
+
+    def part(p):
+        row, start, col, val = p
         if len(row):
             out[row] += np.add.reduceat(Le32[col] * val[:, None], start, axis=0)
+
+    if pool is not None and len(table) > 1:
+        list(pool.map(part, table))
+    else:
+        for p in table:
+            part(p)
     return out
 
 
@@ -1540,7 +1549,7 @@ def _ray_gathering(ctx, settings):
     rows.computed += len(todo)
 
     def incident(Lr):
-        return _table_incident(table, Lr, len(rep))[cluster]
+        return _table_incident(table, Lr, len(rep), rows.pool)[cluster]
 
     B = ctx.L0 - emission + _scatter(h, inc_em, twin)      # reflected light without the table
     K_emission = None
