@@ -46,6 +46,8 @@ from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons
                          stratified_unit_square, sub_templates)
 from .tolerances import TOLERANCES
 
+#: Patches a progressive relight shoots per step at least (their rows are cached).
+_RELIGHT_SHOTS_PER_STEP = 64
 #: Rec. 709 luminance weights: how unshot RGB power is ranked and measured.
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 _PAIR_CHUNK = 1 << 16
@@ -890,25 +892,34 @@ def _entries(got, w, reachable, ev):
     return idx, np.concatenate([far_e, near_e]), np.concatenate([far_c, near_c])
 
 
-def _incident(got, corner_values, w, reachable, ev, R):
+def _incident(got, corner_values, w, reachable, ev, R, pool=None):
     """(R, 3) Σ F·L over the rows ``got``: what each receiver gathers (radiance units, before
-    reflection) from shooters whose element corners carry ``corner_values`` (E, 4, 3)."""
+    reflection) from shooters whose element corners carry ``corner_values`` (E, 4, 3); the far
+    entries in two halves on ``pool``'s threads, given one."""
     # Far entries gather their element's w-weighted mean (3 values an entry, not 4 corners × 3);
     # near entries their own corner coefficients, as :func:`_entries` has them.
-    far_r = np.concatenate([g[0] for g in got])
-    far_e = np.concatenate([g[1] for g in got])
-    far_f = np.concatenate([g[2] for g in got])
     near = [g for g in got if len(g[3])]
-    elem_mean = np.einsum("ek,ekc->ec", w, corner_values)
-    out = np.empty((R, 3))
-    weights = far_f[:, None] * elem_mean[far_e]
+    # One band at a time: 1-D gathers are several times faster than rows of an (E, 3) array.
+    elem_mean = np.einsum("ek,ekc->ce", w, corner_values)
+
+    def far(part):
+        r = np.concatenate([g[0] for g in part]).astype(np.intp)
+        e = np.concatenate([g[1] for g in part]).astype(np.intp)
+        f = np.concatenate([g[2] for g in part])
+        return np.stack([np.bincount(r, f * elem_mean[c][e], minlength=R) for c in range(3)],
+                        axis=1)
+
+    if pool is not None and len(got) > 1:
+        a, b = pool.map(far, [got[0::2], got[1::2]])
+        out = a + b
+    else:
+        out = far(got)
     if near:
         idx, elem, coef = _entries([(g[0][:0], g[1][:0], g[2][:0], g[3], g[4], g[5]) for g in near],
                                    w, reachable, ev)
-        far_r = np.concatenate([far_r, idx])
-        weights = np.concatenate([weights, np.einsum("nk,nkc->nc", coef, corner_values[elem])])
-    for c in range(3):
-        out[:, c] = np.bincount(far_r, weights[:, c], minlength=R)
+        weights = np.einsum("nk,nkc->nc", coef, corner_values[elem])
+        for c in range(3):
+            out[:, c] += np.bincount(idx, weights[:, c], minlength=R)
     return out
 
 
@@ -1220,6 +1231,11 @@ def _progressive(ctx, settings, tol):
     reachable = gathered | (h.receiver_emission.max(axis=1) > 0)
     shots = steps = 0
     step_cap = _step_cap(h)
+    # A relight starts with the rows cached: a step costs only its gathers, so it takes more
+    # patches at once (fewer steps' bookkeeping; its order differs within the convergence).
+    per_step = settings.shots_per_step
+    if rows.cache:
+        per_step = max(per_step, _RELIGHT_SHOTS_PER_STEP)
     size = patch_size()                               # unsigned unshot power per patch
 
     def preview():
@@ -1247,20 +1263,30 @@ def _progressive(ctx, settings, tol):
             extra_all = patch_albedo * np.maximum(amb, 0.0)[None, :] * receives[:, None]
         # Patches are ranked by what they would shoot now: unshot plus the overshoot.
         rank = patch_size(extra_all) if settings.overshoot else size
-        k = min(settings.shots_per_step, step_cap, int((rank > 0).sum()))
+        k = min(per_step, step_cap, int((rank > 0).sum()))
         if k == 0:
             break
         chosen = np.argpartition(-rank, k - 1)[:k]
         chosen = chosen[np.argsort(-rank[chosen])]
         chosen = chosen[rank[chosen] > 0]
+        if per_step > settings.shots_per_step:
+            # Past the usual step only patches whose rows are cached: a relight computes no row
+            # a bake with the usual steps would not.
+            usual, more = chosen[:settings.shots_per_step], chosen[settings.shots_per_step:]
+            cached = np.array([int(p) in rows.cache for p in more], bool)
+            chosen = np.concatenate([usual, more[cached]])
         extra = extra_all[chosen]
         elems = [patch_order[patch_start[p]:patch_start[p + 1]] for p in chosen]
         for e, x in zip(elems, extra):
             corner_unshot[e] += x * valid[e]
-        got = yield from in_background(rows.get, [int(p) for p in chosen], fraction=frac,
-                                       message=message)
-        incident = yield from in_background(_incident, got, corner_unshot, w, reachable, ev, R,
-                                            fraction=frac, message=message)
+        wanted = [int(p) for p in chosen]
+        if all(p in rows.cache for p in wanted):     # a relight: nothing to wait for
+            got = rows.get(wanted)
+            incident = _incident(got, corner_unshot, w, reachable, ev, R, rows.pool)
+        else:
+            got = yield from in_background(rows.get, wanted, fraction=frac, message=message)
+            incident = yield from in_background(_incident, got, corner_unshot, w, reachable, ev,
+                                                R, rows.pool, fraction=frac, message=message)
         shot_each = (power[chosen] + h.patch_area[chosen, None] * extra) @ LUMINANCE
         shot_total[chosen] += shot_each
         shot = float(shot_each.sum())
