@@ -46,8 +46,6 @@ from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons
                          stratified_unit_square, sub_templates)
 from .tolerances import TOLERANCES
 
-#: Patches a progressive relight shoots per step at least (their rows are cached).
-_RELIGHT_SHOTS_PER_STEP = 64
 #: Rec. 709 luminance weights: how unshot RGB power is ranked and measured.
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 _PAIR_CHUNK = 1 << 16
@@ -834,13 +832,18 @@ class _Rows:
         return fresh
 
 
-def _emitter_light(h, emitter, chunk=1 << 16):
+def _emitter_light(h, emitter, entries=1 << 22):
     """(R,) each receiver's unoccluded direct light from the emitting patches (Σ F·L luminance,
     point-source form factors bounded by 1) — what an emitter's share is measured against; None
-    with one emitting patch or none (every share is then whole)."""
+    with one emitting patch or none (every share is then whole); with more than
+    ``ANALYTIC_EMITTERS`` (an emissive furnace: every patch glows) infinite, so no share counts
+    (each is tiny, and the sum would cost receivers × emitters)."""
     em = np.flatnonzero(emitter)
     if len(em) < 2:
         return None
+    if len(em) > ANALYTIC_EMITTERS:
+        return np.full(h.n_receivers, np.inf)
+    chunk = max(1, entries // len(em))
     poly = h.patch_polygon[em]
     c = np.where(h.patch_is_quad[em, None], poly.mean(axis=1), poly[:, :3].mean(axis=1))
     n_s, A = h.patch_normal[em], h.patch_area[em]
@@ -1231,11 +1234,6 @@ def _progressive(ctx, settings, tol):
     reachable = gathered | (h.receiver_emission.max(axis=1) > 0)
     shots = steps = 0
     step_cap = _step_cap(h)
-    # A relight starts with the rows cached: a step costs only its gathers, so it takes more
-    # patches at once (fewer steps' bookkeeping; its order differs within the convergence).
-    per_step = settings.shots_per_step
-    if rows.cache:
-        per_step = max(per_step, _RELIGHT_SHOTS_PER_STEP)
     size = patch_size()                               # unsigned unshot power per patch
 
     def preview():
@@ -1263,18 +1261,12 @@ def _progressive(ctx, settings, tol):
             extra_all = patch_albedo * np.maximum(amb, 0.0)[None, :] * receives[:, None]
         # Patches are ranked by what they would shoot now: unshot plus the overshoot.
         rank = patch_size(extra_all) if settings.overshoot else size
-        k = min(per_step, step_cap, int((rank > 0).sum()))
+        k = min(settings.shots_per_step, step_cap, int((rank > 0).sum()))
         if k == 0:
             break
         chosen = np.argpartition(-rank, k - 1)[:k]
         chosen = chosen[np.argsort(-rank[chosen])]
         chosen = chosen[rank[chosen] > 0]
-        if per_step > settings.shots_per_step:
-            # Past the usual step only patches whose rows are cached: a relight computes no row
-            # a bake with the usual steps would not.
-            usual, more = chosen[:settings.shots_per_step], chosen[settings.shots_per_step:]
-            cached = np.array([int(p) in rows.cache for p in more], bool)
-            chosen = np.concatenate([usual, more[cached]])
         extra = extra_all[chosen]
         elems = [patch_order[patch_start[p]:patch_start[p + 1]] for p in chosen]
         for e, x in zip(elems, extra):
