@@ -80,10 +80,10 @@ def _rotated(uv, idx, rotation):
 
 
 #: A point whose light samples disagree (it lies in a penumbra) is measured again with this many
-#: times the light samples. Why: the samples form one stratified pattern, and across a penumbra the share
-#: of it that a point sees moves in steps of 1/samples — an error of up to a sixteenth of the
-#: light at the default 16, the same sign over a whole stretch of the penumbra (a lamp shade's
-#: rim on the wall: up to 40 % there against Cycles). Only penumbra points pay for it.
+#: times the light samples. Why: the samples form one stratified pattern, and across a penumbra
+#: the share of it that a point sees moves in steps of 1/samples — an error of up to a sixteenth
+#: of the light at the default 16, the same sign over a whole stretch of the penumbra (a lamp
+#: shade's rim on the wall: up to 40 % there against Cycles). Only penumbra points pay for it.
 _PENUMBRA_MORE = 8
 #: …but with at most this many samples (lightmap texels already cast many).
 _PENUMBRA_MAX = 256
@@ -128,11 +128,10 @@ def _rim(samples, disc):
     t = (np.arange(samples) + 0.5) / samples
     if disc:
         return np.stack([np.full(samples, 1.0 - 1e-9), t], axis=1)
-    s = 4.0 * t
-    e, f = np.floor(s).astype(int), s % 1.0
-    return np.select([e[:, None] == k for k in range(4)],
-                     [np.stack(c, axis=1) for c in ((f, 0 * f), (1 + 0 * f, f), (1 - f, 1 + 0 * f),
-                                                    (0 * f, 1 - f))])
+    corners = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]])
+    e = np.floor(4.0 * t).astype(int)
+    f = (4.0 * t - e)[:, None]
+    return corners[e] + (corners[e + 1] - corners[e]) * f
 
 
 def _cosine_directions(uv, normals):

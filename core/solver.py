@@ -70,7 +70,7 @@ _NEAR_DEPTH = 6
 #: its unoccluded share of the receiver's direct light from emitting patches is at least this.
 #: Why: one bright lamp's missed penumbra is visible noise at full strength, but a floor of many
 #: luminaires would refine every pair of every lamp with every receiver, through every wall
-#: (the 20-room floor plan: 161 M rays instead of 40 M), for shares of a few per cent whose
+#: (the 20-room floor plan: 161 M rays instead of 61 M), for shares of a few per cent whose
 #: independent errors average out.
 _EMITTER_SHARE = 1.0 / 16.0
 _UNIT_QUAD = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
@@ -884,6 +884,16 @@ def _entries(got, w, reachable, ev):
     """
     far_e = np.concatenate([g[1] for g in got]).astype(np.int64)
     far_c = np.concatenate([g[2] for g in got]).astype(np.float64)[:, None] * w[far_e]
+    near_r, near_e, near_c = _near_entries(got, reachable, ev)
+    far_r = np.concatenate([g[0] for g in got]).astype(np.int64)
+    return (np.concatenate([far_r, near_r]), np.concatenate([far_e, near_e]),
+            np.concatenate([far_c, near_c]))
+
+
+def _near_entries(got, reachable, ev):
+    """The near entries of rows ``got`` as (receiver, element, corner coefficients (n, 4)),
+    re-weighted over the reachable corners (see :func:`_entries`)."""
+    near_r = np.concatenate([g[3] for g in got]).astype(np.int64)
     near_e = np.concatenate([g[4] for g in got]).astype(np.int64)
     near_c = np.concatenate([g[5] for g in got]).astype(np.float64).reshape(-1, 4)
     if reachable is not None and len(near_e):
@@ -891,8 +901,7 @@ def _entries(got, w, reachable, ev):
         s_all, s_live = near_c.sum(axis=1), g_live.sum(axis=1)
         near_c = np.where((s_live > 0)[:, None],
                           g_live * (s_all / np.where(s_live > 0, s_live, 1.0))[:, None], near_c)
-    idx = np.concatenate([g[0] for g in got] + [g[3] for g in got]).astype(np.int64)
-    return idx, np.concatenate([far_e, near_e]), np.concatenate([far_c, near_c])
+    return near_r, near_e, near_c
 
 
 def _incident(got, corner_values, w, reachable, ev, R, pool=None):
@@ -918,8 +927,7 @@ def _incident(got, corner_values, w, reachable, ev, R, pool=None):
     else:
         out = far(got)
     if near:
-        idx, elem, coef = _entries([(g[0][:0], g[1][:0], g[2][:0], g[3], g[4], g[5]) for g in near],
-                                   w, reachable, ev)
+        idx, elem, coef = _near_entries(near, reachable, ev)
         weights = np.einsum("nk,nkc->nc", coef, corner_values[elem])
         for c in range(3):
             out[:, c] += np.bincount(idx, weights[:, c], minlength=R)
