@@ -918,8 +918,8 @@ def _incident(got, corner_values, w, reachable, ev, R, pool=None):
         r = np.concatenate([g[0] for g in part]).astype(np.intp)
         e = np.concatenate([g[1] for g in part]).astype(np.intp)
         f = np.concatenate([g[2] for g in part])
-        return np.stack([np.bincount(r, f * elem_mean[c][e], minlength=R) for c in range(3)],
-                        axis=1)
+        return np.stack([np.bincount(r, f * np.take(elem_mean[c], e), minlength=R)
+                         for c in range(3)], axis=1)
 
     if pool is not None and len(got) > 1:
         a, b = pool.map(far, [got[0::2], got[1::2]])
@@ -1051,17 +1051,31 @@ class _Context:
         lit = lit | lit[self.twin] & (h.receiver_tau.max(axis=1) > 0)[self.twin]
         self.lit = lit
         self.emitted = float((self.rw @ self.L0) @ LUMINANCE)
+        self.translucent = bool(h.receiver_tau.any())
+        self._reached = None                     # the reached set ambient() last measured
+
+    def scatter(self, incident):
+        """:func:`_scatter`, without the transmitted term when nothing is translucent."""
+        if self.translucent:
+            return _scatter(self.h, incident, self.twin)
+        return self.h.receiver_rho * incident
 
     def ambient(self, reached, unshot_power):
         """Cohen's ambient radiance (3,) for ``unshot_power`` (3,) spread over the surfaces light
         reached: ΣΔΦ / ΣA / (1 − ρ̄), ρ̄ the area-weighted albedo (reflected + transmitted)."""
         h = self.h
-        active = reached[self.ev].any(axis=1)
-        area = h.element_area[active].sum()
+        if self._reached is None or not np.array_equal(reached, self._reached):
+            # The reached set grows over a few steps and then stays: area and ρ̄ are kept.
+            active = reached[self.ev].any(axis=1)
+            area = h.element_area[active].sum()
+            rho_bar = None
+            if area > 0:
+                albedo = self.albedo[self.ev[active, 0]]
+                rho_bar = (h.element_area[active, None] * albedo).sum(0) / area
+            self._reached, self._area, self._rho_bar = reached.copy(), area, rho_bar
+        area, rho_bar = self._area, self._rho_bar
         if area <= 0:
             return np.zeros(3), 0.0, np.zeros(3)
-        albedo = self.albedo[self.ev[active, 0]]
-        rho_bar = (h.element_area[active, None] * albedo).sum(0) / area
         return unshot_power / area / np.maximum(1 - rho_bar, 1e-3), area, rho_bar
 
     def finish(self, L, reached, unshot_power, unshot_signed, unshot_abs, absorbed, escaped,
@@ -1213,7 +1227,7 @@ def _progressive(ctx, settings, tol):
     of their unshot power, either sign.
     """
     h, rows, R, ev, w = ctx.h, ctx.rows, ctx.R, ctx.ev, ctx.w
-    twin, valid = ctx.twin, ctx.valid
+    valid = ctx.valid
     L = ctx.L0.copy()
     # Unshot radiance per element corner (E, 4, 3); an element's unshot is the w-weighted mean.
     corner_unshot = h.patch_emission[h.element_patch][:, None, :] + ctx.reflected[ev]
@@ -1231,7 +1245,9 @@ def _progressive(ctx, settings, tol):
         # Unsigned, corner by corner: overshooting leaves corners of one patch above and below
         # zero, which a signed sum would cancel. With ``extra`` (P, 3): of unshot + overshoot.
         c = corner_unshot if extra is None else corner_unshot + extra[h.element_patch][:, None, :]
-        a = h.element_area * np.einsum("ek,ek->e", w, np.abs(c) @ LUMINANCE)
+        # (A 2-D product: numpy's stacked (E, 4, 3) @ (3,) is several times slower.)
+        lum = (np.abs(c).reshape(-1, 3) @ LUMINANCE).reshape(-1, 4)
+        a = h.element_area * np.einsum("ek,ek->e", w, lum)
         return np.bincount(h.element_patch, a, minlength=h.n_patches)
 
     power = patch_power()
@@ -1243,13 +1259,19 @@ def _progressive(ctx, settings, tol):
     shots = steps = 0
     step_cap = _step_cap(h)
     size = patch_size()                               # unsigned unshot power per patch
+    receives = _receiving(h, gathered)                # patches light reached, kept up to date
+    absorptance = 1 - ctx.albedo
+    # Corner → receiver with the pad corners sent to an appended zero row: one gather adds a
+    # step's light to every valid corner (a masked add is several times slower).
+    ev_pad = np.where(valid[:, :, 0], ev, R)
+    inc_pad = np.zeros((R + 1, 3))
 
     def preview():
         # What the display shows between steps (Cohen et al. 1988): the light shot so far plus
         # the ambient term for what is still unshot.
         if not settings.ambient:
             return np.maximum(L, 0.0)
-        amb, _, _ = ctx.ambient(gathered, power[_receiving(h, gathered)].sum(axis=0))
+        amb, _, _ = ctx.ambient(gathered, power[receives].sum(axis=0))
         amb = np.maximum(amb, 0.0)
         return np.maximum(L + np.where(gathered[:, None], ctx.albedo * amb[None, :], 0.0), 0.0)
 
@@ -1264,7 +1286,6 @@ def _progressive(ctx, settings, tol):
         extra_all = np.zeros((h.n_patches, 3))
         if settings.overshoot:
             # Only patches that receive light expect more of it (not a wall's outer side).
-            receives = _receiving(h, gathered)
             amb, _, _ = ctx.ambient(gathered, power[receives].sum(axis=0))
             extra_all = patch_albedo * np.maximum(amb, 0.0)[None, :] * receives[:, None]
         # Patches are ranked by what they would shoot now: unshot plus the overshoot.
@@ -1276,9 +1297,11 @@ def _progressive(ctx, settings, tol):
         chosen = chosen[np.argsort(-rank[chosen])]
         chosen = chosen[rank[chosen] > 0]
         extra = extra_all[chosen]
-        elems = [patch_order[patch_start[p]:patch_start[p + 1]] for p in chosen]
-        for e, x in zip(elems, extra):
-            corner_unshot[e] += x * valid[e]
+        # The chosen patches' elements (disjoint), and each one's overshoot (n, 1, 3).
+        elems = np.concatenate([patch_order[patch_start[p]:patch_start[p + 1]] for p in chosen])
+        extra_e = np.repeat(extra, patch_start[chosen + 1] - patch_start[chosen], axis=0)
+        extra_e = extra_e[:, None, :] * valid[elems]
+        corner_unshot[elems] += extra_e
         wanted = [int(p) for p in chosen]
         if all(p in rows.cache for p in wanted):     # a relight: nothing to wait for
             got = rows.get(wanted)
@@ -1290,12 +1313,11 @@ def _progressive(ctx, settings, tol):
         shot_each = (power[chosen] + h.patch_area[chosen, None] * extra) @ LUMINANCE
         shot_total[chosen] += shot_each
         shot = float(shot_each.sum())
-        for e, x in zip(elems, extra):
-            corner_unshot[e] = -x * valid[e]
+        corner_unshot[elems] = -extra_e
         # What did not land on a surface left the scene (a window, a wall's outer side).
         landed = ctx.rw @ incident
         escaped += shot - float(landed @ LUMINANCE)
-        absorbed += float((ctx.rw @ (incident * (1 - ctx.albedo))) @ LUMINANCE)
+        absorbed += float((ctx.rw @ (incident * absorptance)) @ LUMINANCE)
         if settings.strict and settings.form_factor_method != "HEMICUBE":
             # A point's form factors to everything it sees sum to at most its hemisphere (1).
             # (The hemicube's receiver values come from reciprocity with the shooter's hemicube,
@@ -1303,11 +1325,15 @@ def _progressive(ctx, settings, tol):
             worst = int(np.argmax(rows.f_sum))
             assert rows.f_sum[worst] <= 1 + tol.row_sum_slack, (
                 f"form factors of receiver {worst} sum to {rows.f_sum[worst]:.6f} > 1")
-        inc = _scatter(h, incident, twin)
+        inc = ctx.scatter(incident)
         L += inc
-        gathered |= inc.max(axis=1) > 0
-        reachable |= gathered
-        corner_unshot += inc[ev] * valid
+        got_light = (inc[:, 0] > 0) | (inc[:, 1] > 0) | (inc[:, 2] > 0)
+        if not gathered.all(where=got_light):
+            gathered |= got_light
+            reachable |= gathered
+            receives = _receiving(h, gathered)
+        inc_pad[:R] = inc
+        corner_unshot += np.take(inc_pad, ev_pad, axis=0)
         power = patch_power()
         size = patch_size()
         if settings.strict:
@@ -1327,7 +1353,6 @@ def _progressive(ctx, settings, tol):
         frac = _progress_fraction(now, kept, settings.unshot_threshold)
         message = f"shot {shots} patches, unshot {min(now / kept, 1.0):.2%}" + _eta(t_start, frac)
         yield Step(frac, message, unshot_fraction=now / kept, preview=preview)
-    receives = _receiving(h, gathered)
     unshot_abs = np.einsum("e,ek,ekc->c", h.element_area, w, np.abs(corner_unshot))
     return ctx.finish(L, gathered, power[receives].sum(axis=0), power.sum(axis=0), unshot_abs,
                       absorbed, escaped, settings, shot=shot_total, solver="PROGRESSIVE", shots=shots,
