@@ -73,6 +73,15 @@ _NEAR_DEPTH = 6
 #: (the 20-room floor plan: 161 M rays instead of 61 M), for shares of a few per cent whose
 #: independent errors average out.
 _EMITTER_SHARE = 1.0 / 16.0
+#: Such a pair's elements in a penumbra — their rays disagree, or agree while the element's
+#: corners disagree with them — are measured again with this many times their rays (at most
+#: _EMITTER_PENUMBRA_MAX), the new estimate replacing the old. Why: with 9 rays an element the
+#: Cornell light's direct light was 2.3 % off Cycles' (relative RMSE), nearly all of it in the
+#: penumbrae; so it is 0.9 % for 3× the direct light's rays (64 light samples: 1.2 % for 3.5×).
+_EMITTER_PENUMBRA = 8
+_EMITTER_PENUMBRA_MAX = 256
+#: Rays in one batch of that re-measure (its arrays stay near 100 MB).
+_PENUMBRA_RAYS = 1 << 19
 _UNIT_QUAD = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 _UNIT_TRI = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
 
@@ -355,6 +364,18 @@ class _Rows:
         self.rays_skipped += len(origins) - len(todo)
         return seen
 
+    def _corners_seen(self, receivers, elements):
+        """(n, 4) bool: each receiver sees its element's corners, a hair inside them (a
+        triangle's fourth repeats its first)."""
+        h = self.h
+        poly = self.element_polygon[elements]                               # (n, 4, 3)
+        nv = h.element_nverts[elements]
+        centre = np.where((nv == 4)[:, None], poly.mean(axis=1), poly[:, :3].mean(axis=1))
+        pts = poly + 0.01 * (centre[:, None] - poly)
+        org = np.repeat(self.r_origin[receivers], 4, axis=0)
+        return self._visible(org, self._pull_back(org, pts.reshape(-1, 3)),
+                             np.repeat(self._pair_clear(receivers, elements), 4)).reshape(-1, 4)
+
     def _trace_elements(self, n_s, r_idx, s_loc, pair, elem, per_elem, rng):
         """Cast ``per_elem`` stratified rays from each pair's receiver into each element entry.
 
@@ -631,14 +652,8 @@ class _Rows:
         # across a discontinuity (a floor element running under a block: seen from outside, its
         # corners under the block are hidden; seen from inside the block, its lit corners are).
         if len(pair):
-            poly = self.element_polygon[elem]                                   # (n, 4, 3)
-            nv = h.element_nverts[elem]
-            centre = np.where((nv == 4)[:, None], poly.mean(axis=1), poly[:, :3].mean(axis=1))
-            pts = poly + 0.01 * (centre[:, None] - poly)
-            org = np.repeat(self.r_origin[r_idx[pair]], 4, axis=0)
-            seen = self._visible(org, self._pull_back(org, pts.reshape(-1, 3)),
-                                 np.repeat(self._pair_clear(r_idx[pair], elem), 4)).reshape(-1, 4)
-            seen[nv == 3, 3] = False
+            seen = self._corners_seen(r_idx[pair], elem)
+            seen[h.element_nverts[elem] == 3, 3] = False
             total = coeff.sum(axis=1)
             masked = coeff * seen
             # Corner weights of the visible corners, rescaled to carry the whole form factor.
@@ -750,6 +765,27 @@ class _Rows:
                 n_rays[sub] += mn
                 seen_w[sub] += msw
                 weight[sub] += mw
+        # An element of a refined emitter pair whose rays disagree lies in the light's
+        # penumbra: measured again with _EMITTER_PENUMBRA × its rays, the new estimate
+        # replacing the old (a soft shadow's steps of 1/9 of an element are visible noise).
+        pen = emitting[pair] & (hits > 0) & (hits < n_rays)
+        # Rays that agree can all miss a sliver of shadow: such an element is re-measured too
+        # where its outline disagrees with them.
+        agree = np.flatnonzero(emitting[pair] & ~pen)
+        for a in range(0, len(agree), _PAIR_CHUNK):
+            sub = agree[a:a + _PAIR_CHUNK]
+            vis = self._corners_seen(r_idx[far][pair[sub]], elem[sub])
+            pen[sub] = (vis != (hits[sub] > 0)[:, None]).any(axis=1)
+        pen = np.flatnonzero(pen)
+        if len(pen):
+            m_all = np.minimum(n_rays[pen] * _EMITTER_PENUMBRA, _EMITTER_PENUMBRA_MAX)
+            for kk in np.unique(m_all):
+                same = pen[m_all == kk]
+                step = max(1, _PENUMBRA_RAYS // int(kk))
+                for c in range(0, len(same), step):
+                    sub = same[c:c + step]
+                    hits[sub], n_rays[sub], seen_w[sub], weight[sub] = self._trace_elements(
+                        n_s, r_idx[far], s_loc[far], pair[sub], elem[sub], int(kk), rng)
         # Each element's part of the patch's kernel integral is its area × its rays' mean
         # kernel (elements of one patch differ in size once subdivision has split some).
         a_e = h.element_area[elem] / np.maximum(n_rays, 1)

@@ -105,11 +105,12 @@ def _to_original_corners(original, tri, values):
     return sums / np.maximum(counts, 1)[:, None]
 
 
-def cycles_settings(scene, samples, seed=0):
+def cycles_settings(scene, samples, seed=0, bounces=64):
     """Unbiased Cycles CPU settings for reference bakes: no adaptive sampling (it stops bakes
     early), no denoising, no clamping (Cycles clamps indirect samples at 10 by default, which
-    darkens a scene lit by a bright emitter: the Cornell light has radiance 17), deep bounces,
-    and a one-texel box filter for the anti-aliasing jitter."""
+    darkens a scene lit by a bright emitter: the Cornell light has radiance 17), deep bounces
+    (``bounces=0``: direct light only), and a one-texel box filter for the anti-aliasing
+    jitter."""
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     scene.cycles.samples = samples
@@ -118,13 +119,13 @@ def cycles_settings(scene, samples, seed=0):
     scene.cycles.use_denoising = False
     scene.cycles.sample_clamp_direct = 0.0
     scene.cycles.sample_clamp_indirect = 0.0
-    scene.cycles.max_bounces = 64
-    scene.cycles.diffuse_bounces = 64
+    scene.cycles.max_bounces = bounces
+    scene.cycles.diffuse_bounces = bounces
     scene.cycles.pixel_filter_type = "BOX"
     scene.cycles.filter_width = 1.0
 
 
-def bake_corner_radiance(blender_objects, samples=256, seed=0):
+def bake_corner_radiance(blender_objects, samples=256, seed=0, bounces=64):
     """Bake COMBINED with Cycles (CPU) and return exitant radiance per vertex.
 
     Parameters
@@ -132,6 +133,8 @@ def bake_corner_radiance(blender_objects, samples=256, seed=0):
     blender_objects : list of bpy.types.Object (meshes)
     samples : int
         Samples per texel (adaptive sampling off, so every texel gets them all).
+    bounces : int
+        Cycles' light bounces: 0 bakes the direct light alone.
 
     Returns
     -------
@@ -140,7 +143,7 @@ def bake_corner_radiance(blender_objects, samples=256, seed=0):
     triangles, the mean of the triangles that share the corner).
     """
     scene = bpy.context.scene
-    cycles_settings(scene, samples, seed)
+    cycles_settings(scene, samples, seed, bounces)
     scene.cycles.filter_width = 0.01  # no sub-texel jitter: sample exactly the texel centre
     scene.render.bake.margin = 0
 

@@ -41,3 +41,26 @@ def test_cornell_box_matches_cycles_256spp(fresh_blend):
     print(f"Cornell, ray gather: {err_rg:.4f}; per object {per_object}; {rg.summary()}")
     assert rg.solver == "RAY_GATHER" and rg.unshot_fraction <= 0.01
     assert err_rg <= 0.05, per_object
+
+
+def test_cornell_direct_light_matches_cycles_in_the_penumbrae(fresh_blend):
+    # The light's direct light alone — its first shot, no interreflection — against Cycles
+    # with no bounces, 128 spp (its noise: about 0.3 %). The blocks' soft shadows are where a
+    # sampled light is noisiest: 9 rays per light element gave 2.3 %, the penumbra re-measure
+    # 0.9 %.
+    import radiosity_baker
+    from radiosity_baker.operators import demo
+
+    objects = demo.cornell_scene(resolution=8)
+    receivers = [o for o in objects if o.name != "Light"]
+    # The light's 8 patches (4 faces, both sides emit) are the only unshot power at the start:
+    # one step of 8 shots shoots exactly them.
+    report = radiosity_baker.bake(solver="PROGRESSIVE", overshoot=False, ambient=False,
+                                  shots_per_step=8, max_shots=8, side_output="FRONT")
+    assert report.shots == 8
+    ours = np.concatenate([corner_radiance(o) for o in receivers])
+    ref = cycles_oracle.bake_corner_radiance(receivers, samples=128, bounces=0)
+    ref = np.concatenate([ref[o.name] for o in receivers])
+    err = relative_rmse(ours, ref)
+    print(f"Cornell direct light: luminance relative RMSE {err:.4f}; {report.summary()}")
+    assert err <= 0.015
