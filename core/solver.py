@@ -1526,15 +1526,17 @@ _OPENNESS_RAYS = 16
 
 def _table_incident(table, Le, R, pool=None):
     """(R, 3) Σ val · Le[col] over a ray table — CSR parts (row, start, col, val) of disjoint
-    rows — for radiance Le at its columns: one gather and one segmented sum per part, all three
-    bands at once; the parts split over ``pool``'s threads (numpy releases the GIL)."""
+    rows — for radiance Le at its columns: a gather and a segmented sum per part and band (1-D
+    gathers are several times faster than rows of an (n, 3) array); the parts split over
+    ``pool``'s threads (numpy releases the GIL)."""
     out = np.zeros((R, 3))
-    Le32 = np.ascontiguousarray(Le, dtype=np.float32)
+    bands = np.ascontiguousarray(Le.T, dtype=np.float32)
 
     def part(p):
         row, start, col, val = p
         if len(row):
-            out[row] += np.add.reduceat(Le32[col] * val[:, None], start, axis=0)
+            for c in range(3):
+                out[row, c] += np.add.reduceat(np.take(bands[c], col) * val, start)
 
     if pool is not None and len(table) > 1:
         list(pool.map(part, table))
