@@ -77,7 +77,8 @@ _EMITTER_SHARE = 1.0 / 16.0
 #: corners disagree with them — are measured again with this many times their rays (at most
 #: _EMITTER_PENUMBRA_MAX), the new estimate replacing the old. Why: with 9 rays an element the
 #: Cornell light's direct light was 2.3 % off Cycles' (relative RMSE), nearly all of it in the
-#: penumbrae; so it is 0.9 % for 3× the direct light's rays (64 light samples: 1.2 % for 3.5×).
+#: penumbrae; so it is 0.9 % for 3.3× the direct light's rays (64 light samples everywhere: 1.2 %
+#: for as many rays; 256: 0.8 % for 12×).
 _EMITTER_PENUMBRA = 8
 _EMITTER_PENUMBRA_MAX = 256
 #: Rays in one batch of that re-measure (its arrays stay near 100 MB).
