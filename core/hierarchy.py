@@ -21,6 +21,7 @@ faces), inset a hair into the face so that a vertex on a contact edge takes the 
 its face.
 """
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -93,18 +94,23 @@ class FaceGrid:
         ``second``: the hit is on a quad's (0, 2, 3) triangle; ``u``, ``v``: weights of that
         triangle's second and third vertex. Exact for triangles and parallelograms; other quads
         fall back to :meth:`world_to_lattice` on ``points`` (k, 3)."""
-        c = self.corners[face]
         q = self.is_quad[face]
         s = np.where(q & ~second, u + v, u)
         t = np.where(q & second, u + v, v)
-        skew = np.linalg.norm(c[:, 0] + c[:, 2] - c[:, 1] - c[:, 3], axis=1)
-        size = np.linalg.norm(c[:, 2] - c[:, 0], axis=1)
         S = self.scale
         out = np.stack([s * self.nu[face] * S, t * self.nv[face] * S], axis=1)
-        bent = np.flatnonzero(q & (skew > 1e-9 * np.maximum(size, 1e-300)))
+        bent = np.flatnonzero(self.bent[face])
         if len(bent):
             out[bent] = self.world_to_lattice(face[bent], points[bent])
         return out
+
+    @cached_property
+    def bent(self):
+        """(F,) bool: quads that are not parallelograms (their lattice is not affine)."""
+        c = self.corners
+        skew = np.linalg.norm(c[:, 0] + c[:, 2] - c[:, 1] - c[:, 3], axis=1)
+        size = np.linalg.norm(c[:, 2] - c[:, 0], axis=1)
+        return self.is_quad & (skew > 1e-9 * np.maximum(size, 1e-300))
 
     def world_to_lattice(self, face, points):
         """Float lattice coordinates (k, 2) of world ``points`` (k, 3) lying on ``face`` (k,)."""
@@ -289,6 +295,14 @@ class Hierarchy:
     def n_receivers(self) -> int:
         return len(self.receiver_point)
 
+    @cached_property
+    def _leaf_index(self):
+        """(order, sorted keys) of the leaves' lattice keys, for :meth:`locate`."""
+        keys = _leaf_key(self.grid, self.leaves.face, self.leaves.level, self.leaves.i,
+                         self.leaves.j, self.leaves.down)
+        order = np.argsort(keys)
+        return order, keys[order]
+
     def locate(self, face, lattice):
         """Side-0 leaf holding each float lattice point, and its corner weights.
 
@@ -313,10 +327,7 @@ class Hierarchy:
         cy = np.where(q, grid.nv[face] * S / 2.0, grid.nv[face] * S / 3.0)
         x[:, 0] += 1e-7 * (cx - x[:, 0])
         x[:, 1] += 1e-7 * (cy - x[:, 1])
-        keys = _leaf_key(grid, self.leaves.face, self.leaves.level, self.leaves.i, self.leaves.j,
-                         self.leaves.down)
-        order = np.argsort(keys)
-        sorted_keys = keys[order]
+        order, sorted_keys = self._leaf_index
         found = np.full(len(face), -1, np.int64)
         weights = np.zeros((len(face), 4))
         for level in range(int(self.leaves.level.max(initial=0)) + 1):
