@@ -101,7 +101,10 @@ class FaceGrid:
         out = np.stack([s * self.nu[face] * S, t * self.nv[face] * S], axis=1)
         bent = np.flatnonzero(self.bent[face])
         if len(bent):
-            out[bent] = self.world_to_lattice(face[bent], points[bent])
+            # Newton from the parallelogram's answer: three steps reach what eight from the
+            # centre do (these quads are nearly flat parallelograms; it converges quadratically).
+            out[bent] = self.world_to_lattice(face[bent], points[bent],
+                                              guess=(s[bent], t[bent]), steps=3)
         return out
 
     @cached_property
@@ -112,8 +115,11 @@ class FaceGrid:
         size = np.linalg.norm(c[:, 2] - c[:, 0], axis=1)
         return self.is_quad & (skew > 1e-9 * np.maximum(size, 1e-300))
 
-    def world_to_lattice(self, face, points):
-        """Float lattice coordinates (k, 2) of world ``points`` (k, 3) lying on ``face`` (k,)."""
+    def world_to_lattice(self, face, points, guess=None, steps=8):
+        """Float lattice coordinates (k, 2) of world ``points`` (k, 3) lying on ``face`` (k,).
+
+        Quads invert their bilinear map by ``steps`` Newton steps from ``guess`` ((k,), (k,)
+        unit face coordinates; default the centre)."""
         c = self.corners[face]
         q = self.is_quad[face]
         n = self.normal[face]
@@ -139,9 +145,9 @@ class FaceGrid:
         if len(qi):
             a1, a3, pq = a1[qi], a3[qi], p[qi]
             b = -(a1 - a2[qi] + a3)  # p(u,v) = u·a1 + v·a3 + u v (a2 − a1 − a3)
-            uq = np.full(len(qi), 0.5)
-            vq = np.full(len(qi), 0.5)
-            for _ in range(8):
+            uq = np.full(len(qi), 0.5) if guess is None else np.asarray(guess[0], np.float64)[qi]
+            vq = np.full(len(qi), 0.5) if guess is None else np.asarray(guess[1], np.float64)[qi]
+            for _ in range(steps):
                 r = uq[:, None] * a1 + vq[:, None] * a3 + (uq * vq)[:, None] * b - pq
                 ju = a1 + vq[:, None] * b
                 jv = a3 + uq[:, None] * b
@@ -346,12 +352,18 @@ class Hierarchy:
             t = todo[hit]
             found[t] = order[pos[hit]]
             u, v, d, qq = du[hit], dv[hit], dn[hit], q[t]
-            wq = np.stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v], axis=1)
-            wu = np.stack([1 - u - v, u, v, np.zeros_like(u)], axis=1)
-            beta = 1 - u
-            alpha = v - beta
-            wd = np.stack([1 - alpha - beta, alpha, beta, np.zeros_like(u)], axis=1)
-            weights[t] = np.where(qq[:, None], wq, np.where(d[:, None], wd, wu))
+            w = np.zeros((len(t), 4))
+            k = np.flatnonzero(qq)                          # quads: bilinear
+            uk, vk = u[k], v[k]
+            w[k, 0], w[k, 1] = (1 - uk) * (1 - vk), uk * (1 - vk)
+            w[k, 2], w[k, 3] = uk * vk, (1 - uk) * vk
+            k = np.flatnonzero(~qq & ~d)                    # upright triangles
+            w[k, 0], w[k, 1], w[k, 2] = 1 - u[k] - v[k], u[k], v[k]
+            k = np.flatnonzero(~qq & d)                     # upside-down ones
+            beta = 1 - u[k]
+            alpha = v[k] - beta
+            w[k, 0], w[k, 1], w[k, 2] = 1 - alpha - beta, alpha, beta
+            weights[t] = w
         return found, weights
 
     def element_outline(self, elements):

@@ -495,61 +495,86 @@ class _Rows:
         visible part of a floor element that runs under a block is lit like its open corners, not
         darkened by the enclosed ones; seen from under the block, it is dark like them.
         """
-        h = self.h
         n = int(rays)
-        R = h.n_receivers
-        F = len(h.grid.corners)
-        E0 = h.n_elements // 2
         chunk = max(1, (1 << 18) // n)
+        if self.pool is not None:
+            # As many chunks for each thread (three chunks on two threads take two chunks' time).
+            count = -(-len(receivers) // chunk)
+            count += count % 2
+            chunk = max(1, -(-len(receivers) // max(count, 1)))
         starts = list(range(0, len(receivers), chunk))
         rngs = np.random.default_rng(self.settings.seed + seed_salt).spawn(len(starts))
 
         def part(a, rng):
-            rr = receivers[a:a + chunk]
-            base = stratified_unit_square(n, rng)
-            uv = (base[None] + rng.random((len(rr), 1, 2))) % 1.0
-            dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
-            org = np.repeat(self.r_origin[rr], n, axis=0)
-            prim, t, bu, bv = self.caster.intersect(org, dirs, barycentric=True)
-            hit = np.flatnonzero(prim >= 0)
-            p = prim[hit]
-            face = self.prim_face[p]
-            side = (np.einsum("ij,ij->i", dirs[hit], h.grid.normal[face]) > 0).astype(np.int64)
-            u, v = bu[hit].astype(np.float64), bv[hit].astype(np.float64)
-            second = p >= F                    # the (0, 2, 3) half of a quad
-            zero = np.zeros_like(u)
-            wts = np.stack([1 - u - v, np.where(second, zero, u), np.where(second, u, v),
-                            np.where(second, v, zero)], axis=1)
-            col = h.corner_receiver[face, :, side]                            # (k, 4)
-            look = np.flatnonzero(~self.face_single[face])
-            if len(look):
-                pts = org[hit[look]] + dirs[hit[look]] * t[hit[look], None]
-                lat = h.grid.hit_to_lattice(face[look], second[look], u[look], v[look], pts)
-                e0, wl = h.locate(face[look], lat)
-                found = e0 >= 0
-                col[look] = np.where(found[:, None], h.element_vertices[np.maximum(e0, 0) + side[look] * E0], -1)
-                wts[look] = np.where(found[:, None], wl, 0.0)
-            if live is not None:
-                # Corners on the gathering receiver's side of the discontinuity: open ones for an
-                # open receiver, enclosed ones for an enclosed one (so no light leaks in).
-                mine = live[rr[hit // n]]
-                lw = wts * (live[np.maximum(col, 0)] == mine[:, None])
-                total, live_total = wts.sum(axis=1), lw.sum(axis=1)
-                wts = np.where((live_total > 0)[:, None],
-                               lw * (total / np.where(live_total > 0, live_total, 1.0))[:, None], wts)
-            keep = (col >= 0) & (wts > 0)
-            pos = np.repeat((hit // n + a)[:, None], 4, axis=1)[keep].astype(np.int64)
-            key, inv = np.unique(pos * R + col[keep], return_inverse=True)
-            row = key // R
-            start = np.flatnonzero(np.concatenate([[True], row[1:] != row[:-1]]))
-            return (row[start].astype(np.int32), start, (key % R).astype(np.int32),
-                    (np.bincount(inv.ravel(), wts[keep]) / n).astype(np.float32))
+            return self._corner_table_part(receivers[a:a + chunk], a, n, live, rng)
 
         # Chunks on both threads (numpy and Embree release the GIL), each with its own stream;
         # kept as parts (concatenating would hold the table twice at the peak).
         if self.pool is not None and len(starts) > 1:
             return list(self.pool.map(part, starts, rngs))
         return [part(a, g) for a, g in zip(starts, rngs)]
+
+    def _corner_table_part(self, rr, a, n, live, rng):
+        """One chunk of :meth:`ray_corner_table`: receivers ``rr``, the first at position ``a``."""
+        h = self.h
+        R = h.n_receivers
+        F = len(h.grid.corners)
+        E0 = h.n_elements // 2
+        base = stratified_unit_square(n, rng)
+        uv = (base[None] + rng.random((len(rr), 1, 2))) % 1.0
+        dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
+        org = np.repeat(self.r_origin[rr], n, axis=0)
+        prim, t, bu, bv = self.caster.intersect(org, dirs, barycentric=True)
+        hit = np.flatnonzero(prim >= 0)
+        p = prim[hit]
+        face = self.prim_face[p]
+        side = (np.einsum("ij,ij->i", dirs[hit], h.grid.normal[face]) > 0).astype(np.int64)
+        u, v = bu[hit].astype(np.float64), bv[hit].astype(np.float64)
+        second = p >= F                    # the (0, 2, 3) half of a quad
+        zero = np.zeros_like(u)
+        wts = np.stack([1 - u - v, np.where(second, zero, u), np.where(second, u, v),
+                        np.where(second, v, zero)], axis=1)
+        col = h.corner_receiver[face, :, side]                            # (k, 4)
+        look = np.flatnonzero(~self.face_single[face])
+        if len(look):
+            pts = org[hit[look]] + dirs[hit[look]] * t[hit[look], None]
+            lat = h.grid.hit_to_lattice(face[look], second[look], u[look], v[look], pts)
+            e0, wl = h.locate(face[look], lat)
+            found = e0 >= 0
+            col[look] = np.where(found[:, None], h.element_vertices[np.maximum(e0, 0) + side[look] * E0], -1)
+            wts[look] = np.where(found[:, None], wl, 0.0)
+        if live is not None:
+            # Corners on the gathering receiver's side of the discontinuity: open ones for an
+            # open receiver, enclosed ones for an enclosed one (so no light leaks in).
+            mine = live[rr[hit // n]]
+            lw = wts * (live[np.maximum(col, 0)] == mine[:, None])
+            total, live_total = wts.sum(axis=1), lw.sum(axis=1)
+            wts = np.where((live_total > 0)[:, None],
+                           lw * (total / np.where(live_total > 0, live_total, 1.0))[:, None], wts)
+        keep = (col >= 0) & (wts > 0)
+        pos = np.repeat((hit // n + a)[:, None], 4, axis=1)[keep].astype(np.int64)
+        flat = (pos - a) * R + col[keep]            # (row in the chunk, corner) → one integer
+        if R <= 32 * len(flat) / max(len(rr), 1):
+            # Few corners against the entries a receiver makes (a small scene): sum into dense
+            # (rows × corners) blocks of 2²⁰ — no sort; the same sums, added in the same order.
+            m = max(1, (1 << 20) // R)
+            cut = np.searchsorted(flat, np.arange(0, len(rr) + m, m) * R)
+            keys, parts = [], []
+            w_keep = wts[keep]
+            for lo, hi, r0 in zip(cut[:-1], cut[1:], range(0, len(rr), m)):
+                f = flat[lo:hi] - r0 * R
+                dense = np.bincount(f, w_keep[lo:hi], minlength=m * R)
+                k = np.flatnonzero(dense)                 # every weight kept is > 0
+                keys.append(k + r0 * R)
+                parts.append(dense[k])
+            key, sums = np.concatenate(keys), np.concatenate(parts)
+        else:
+            key, inv = np.unique(flat, return_inverse=True)
+            sums = np.bincount(inv.ravel(), wts[keep])
+        row = key // R + a
+        start = np.flatnonzero(np.concatenate([[True], row[1:] != row[:-1]]))
+        return (row[start].astype(np.int32), start, (key % R).astype(np.int32),
+                (sums / n).astype(np.float32))
 
     def _mc_table(self, receivers):
         """:meth:`ray_table` with ``16 × visibility_samples`` rays per receiver, as (receiver,
