@@ -454,15 +454,21 @@ class _Rows:
         return np.concatenate(recv_all), np.concatenate(elem_all), np.concatenate(val_all)
 
     def ray_openness(self, receivers, rays, seed_salt=17):
-        """Two (len(receivers),) shares of ``rays`` cosine-weighted rays from each receiver: of
+        """Three (len(receivers),) shares of ``rays`` cosine-weighted rays from each receiver: of
         those that hit a surface's front or leave the scene (low for a receiver enclosed by
         backs — the floor under a block, the inside of a closed object — which no light can
-        reach), and of those that hit anything (0 for a wall's outer side: nothing to gather)."""
+        reach), of those that hit anything (0 for a wall's outer side: nothing to gather), and
+        of those that hit a face that does not emit (0 for a ceiling's top side round its lamp:
+        its light only meets the lamp, or leaves)."""
         h = self.h
         n = int(rays)
         rng = np.random.default_rng(self.settings.seed + seed_salt)
         out = np.zeros(len(receivers))
         hits = np.zeros(len(receivers))
+        lands = np.zeros(len(receivers))
+        F = len(h.grid.corners)
+        emits = h.patch_emission.max(axis=1) > 0
+        face_emits = np.bincount(h.patch_face[emits], minlength=F) > 0
         chunk = max(1, (1 << 20) // n)
         for a in range(0, len(receivers), chunk):
             rr = receivers[a:a + chunk]
@@ -473,7 +479,8 @@ class _Rows:
             back = (prim >= 0) & (np.einsum("ij,ij->i", dirs, h.grid.normal[face]) > 0)
             out[a:a + len(rr)] = 1.0 - back.reshape(len(rr), n).mean(axis=1)
             hits[a:a + len(rr)] = (prim >= 0).reshape(len(rr), n).mean(axis=1)
-        return out, hits
+            lands[a:a + len(rr)] = ((prim >= 0) & ~face_emits[face]).reshape(len(rr), n).mean(axis=1)
+        return out, hits, lands
 
     def ray_corner_table(self, receivers, rays, live=None, seed_salt=11):
         """:meth:`ray_table` to the points the rays hit instead of whole elements: each hit
@@ -1234,19 +1241,23 @@ def form_factor_rows(h, caster, settings, tol=TOLERANCES):
     return _Rows(h, caster, settings, tol, np.random.default_rng(settings.seed))
 
 
-def solve_steps(h, direct_irradiance, caster, settings, tol=TOLERANCES, rows=None):
+def solve_steps(h, direct_irradiance, caster, settings, tol=TOLERANCES, rows=None,
+                unit_direct=None):
     """:func:`solve` in steps (see :mod:`radiosity_baker.core.steps`): one shooting step or
     sweep per ``next()``, each yielding its unshot fraction and a preview of the (R, 3) receiver
     radiance so far (with the ambient term); returns the :class:`Solution`.
 
     ``rows``: a :func:`form_factor_rows` of the same geometry from an earlier solve (its
     ``h`` may have other colours): what it holds is not computed again. Without it the solve
-    makes its own and closes it."""
+    makes its own and closes it. ``unit_direct`` (R,): the Blender lights' irradiance per unit
+    power, summed over them — colour-free, it picks what ray gathering shoots analytically, so
+    that a relight (other colours, other strengths) picks what the bake did."""
     own = rows is None
     if own:
         rows = form_factor_rows(h, caster, settings, tol)
     rows.reset_counts()
     ctx = _Context(h, direct_irradiance, rows)
+    ctx.unit_direct = unit_direct
     method = choose_solver(h, settings)
     try:
         if method == "PROGRESSIVE":
@@ -1652,7 +1663,7 @@ def _ray_gathering(ctx, settings):
                                            fraction=0.2, message="emitters"))[rep][cluster]
     if "table" not in saved:
         n_rays = _GATHER_RAYS_PER_SAMPLE * int(settings.visibility_samples)
-        openness, hits = yield from in_background(rows.ray_openness, rep, _OPENNESS_RAYS,
+        openness, hits, lands = yield from in_background(rows.ray_openness, rep, _OPENNESS_RAYS,
                                                   fraction=0.2, message="casting gather rays")
         # Enclosed: most rays meet backs (under a block, inside a closed object; from in there the
         # floor under the block is a front, so "any front" would leak light in through it).
@@ -1660,6 +1671,9 @@ def _ray_gathering(ctx, settings):
         # Receivers whose probes all left the scene (a wall's outer side, a floor's underside)
         # have nothing to gather: no table rows for them.
         gatherers = np.flatnonzero(hits > 0)
+        # Receivers whose light lands on something (not only on a lamp) outside an enclosure
+        # (most rays meet backs: inside a closed luminaire housing, whose light nobody sees).
+        saved["sends"] = ((lands > 0) & (openness > 0.25))[cluster]
         parts = yield from in_background(rows.ray_corner_table, rep[gatherers], n_rays,
                                          live, fraction=0.2, message="casting gather rays")
         saved["table"] = [(gatherers[row].astype(np.int32), start, col, val)
@@ -1682,10 +1696,39 @@ def _ray_gathering(ctx, settings):
         K_emission = incident(table_emission)
         B = B + _scatter(h, K_emission, twin)
         inc_em = inc_em + K_emission
+    # Surfaces the first bounce leaves far brighter than the room — a lamp shade's inside next
+    # to its bulb — shoot that light with analytic rows, as the emitters do, and the table
+    # gathers only the rest of their radiance: through the table a small, very bright surface is
+    # a few hits among a receiver's rays, noise on every wall it lights. Chosen once (a relight
+    # keeps the bake's choice, and its rows: no rays).
+    if "secondary" not in saved:
+        # By the geometry's light, not the colours: unit powers, unit emission, no albedo.
+        geo = np.zeros(R) if ctx.unit_direct is None else np.asarray(ctx.unit_direct) / np.pi
+        if len(emitters):
+            unit = np.where(h.patch_emission[h.element_patch] > 0, 1.0, 0.0)[:, None, :] * valid
+            geo = geo + _incident([em_rows[int(p)] for p in emitters], unit, w, reachable, ev,
+                                  R)[rep][cluster] @ LUMINANCE
+        saved["secondary"] = _bright_patches(h, np.where(saved["sends"], geo, 0.0), ctx.w)
+    second = saved["secondary"]
+    D = np.zeros((R, 3))                  # their first-bounce radiance, which the rows carry
+    inc_s = np.zeros((R, 3))
+    if len(second):
+        todo = np.array([p for p in second if int(p) not in em_rows], np.int64)
+        for a in range(0, len(todo), batch):
+            got = yield from in_background(rows.gather_rows, todo[a:a + batch], rep,
+                                           fraction=0.2, message="bright surfaces")
+            em_rows.update(zip((int(p) for p in todo[a:a + batch]), got))
+        mine = np.isin(h.element_patch, second)
+        corner_b = np.where(mine[:, None, None], B[ev], 0.0) * valid
+        D[np.unique(ev[mine][w[mine] > 0])] = B[np.unique(ev[mine][w[mine] > 0])]
+        inc_s = (yield from in_background(_incident, [em_rows[int(p)] for p in second], corner_b,
+                                          w, reachable, ev, R, fraction=0.2,
+                                          message="bright surfaces"))[rep][cluster]
+        rows.computed += len(todo)
     Lr = B.copy()
 
     def residual(Lr):
-        KL = incident(Lr)
+        KL = incident(Lr - D) + inc_s
         return KL, B + _scatter(h, KL, twin) - Lr
 
     KL, res = residual(Lr)
@@ -1737,6 +1780,42 @@ def _ray_gathering(ctx, settings):
     return ctx.finish(final, gathers, amb_power, ctx.rw @ res, unshot_abs,
                       absorbed, escaped, settings, shot=shot, solver="RAY_GATHER",
                       shots=len(emitters), steps=sweeps)
+
+
+#: A surface (an input face's side) shoots its first bounce analytically in ray gathering when
+#: its mean radiance after the direct light is this many times the lit surfaces' mean …
+_BRIGHT = 10.0
+#: … the brightest first, up to this many patches.
+_BRIGHT_PATCHES = 256
+
+
+def _bright_patches(h, light, w, factor=None, cap=_BRIGHT_PATCHES):
+    """(n,) int64 non-emitting patches on the faces (one side each) whose mean ``light`` (R,)
+    — the irradiance the geometry gives them — is at least ``factor`` × the area-weighted mean
+    of the lit faces (``light`` is 0 where it would leave the scene: a ceiling's top side above
+    its lamp)."""
+    factor = _BRIGHT if factor is None else factor
+    F = len(h.grid.corners)
+    E0 = h.n_elements // 2
+    P0 = h.n_patches // 2
+    lum = np.einsum("ek,ek->e", w, np.asarray(light, np.float64)[h.element_vertices])
+    group = h.element_face + F * (np.arange(h.n_elements) >= E0)
+    power = np.bincount(group, h.element_area * lum, minlength=2 * F)
+    area = np.bincount(group, h.element_area, minlength=2 * F)
+    lit = power > 0
+    if not lit.any():
+        return np.zeros(0, np.int64)
+    mean = power[lit].sum() / area[lit].sum()
+    bright = np.flatnonzero(power > factor * mean * np.maximum(area, 1e-300))
+    p_group = h.patch_face + F * (np.arange(h.n_patches) >= P0)
+    emitting = h.patch_emission.max(axis=1) > 0
+    out = []
+    for g in bright[np.argsort(-power[bright], kind="stable")]:
+        patches = np.flatnonzero((p_group == g) & ~emitting)
+        if len(out) + len(patches) > cap:
+            break
+        out.extend(patches.tolist())
+    return np.array(sorted(out), np.int64)
 
 
 def _extrapolated(L, res, last, power):

@@ -188,3 +188,33 @@ def test_ray_gather_carries_many_emitters_through_its_table(monkeypatch):
     assert r.report.shots == 0                       # no emitter shot analytically
     assert np.abs(inner_corners(r) * 0.5 - 1).max() < 1e-3
     assert r.report.energy["balance_error"] < 1e-3
+
+
+def _office_with_its_lamp(resolution=2):
+    from radiosity_baker.core import Lights
+    from radiosity_baker.core.scene import POINT
+    lamp = Lights.concat([dict(names="Lamp", kind=POINT, position=ds.OFFICE_LAMP["location"],
+                               direction=(0.0, 0.0, -1.0), axis_u=(1.0, 0.0, 0.0),
+                               axis_v=(0.0, 1.0, 0.0),
+                               power=(ds.OFFICE_LAMP["energy"],) * 3)])
+    return ds.to_scene(*ds.office(resolution), lamp)
+
+
+def test_ray_gathering_shoots_a_lamp_shades_inside_as_progressive_refinement_does(monkeypatch):
+    # The office's floor lamp: a bulb inside an open tube shade lights the shade's inside at
+    # point-blank range, and that small, very bright surface lights the room. Through the ray
+    # table it is a few hits among each receiver's rays — noise on every wall it lights; ray
+    # gathering shoots it with analytic rows, as it does the emitters (and as progressive
+    # refinement shoots everything), and the two solvers agree far more closely.
+    # Measured: 5.4 % against 14.5 % without (each face's front, as Cycles bakes it).
+    from radiosity_baker.core import solver
+    scene = _office_with_its_lamp()
+    front = dict(side_output="FRONT")
+    ref = inner_corners(bake_scene(scene, BakeSettings(solver="PROGRESSIVE", visibility_samples=64,
+                                                       **front)))
+    shot = inner_corners(bake_scene(scene, BakeSettings(solver="RAY_GATHER", **front)))
+    monkeypatch.setattr(solver, "_BRIGHT", np.inf)
+    gathered = inner_corners(bake_scene(scene, BakeSettings(solver="RAY_GATHER", **front)))
+    err_shot, err_gathered = rel_rmse(shot, ref), rel_rmse(gathered, ref)
+    assert err_shot < 0.6 * err_gathered, (err_shot, err_gathered)
+    assert err_shot < 0.08, err_shot
