@@ -95,6 +95,11 @@ class FaceGrid:
         triangle's second and third vertex. Exact for triangles and parallelograms; other quads
         fall back to :meth:`world_to_lattice` on ``points`` (k, 3)."""
         q = self.is_quad[face]
+        # Embree's barycentrics of a hit on an edge can fall a float32 hair outside the
+        # triangle (−1e-7): kept on the face, or the hit would find no element and be lost.
+        u, v = np.maximum(u, 0.0), np.maximum(v, 0.0)
+        over = np.maximum(u + v, 1.0)
+        u, v = u / over, v / over
         s = np.where(q & ~second, u + v, u)
         t = np.where(q & second, u + v, v)
         S = self.scale
@@ -105,6 +110,8 @@ class FaceGrid:
             # centre do (these quads are nearly flat parallelograms; it converges quadratically).
             out[bent] = self.world_to_lattice(face[bent], points[bent],
                                               guess=(s[bent], t[bent]), steps=3)
+            out[bent, 0] = np.clip(out[bent, 0], 0.0, self.nu[face[bent]] * S)
+            out[bent, 1] = np.clip(out[bent, 1], 0.0, self.nv[face[bent]] * S)
         return out
 
     @cached_property

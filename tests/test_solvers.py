@@ -218,3 +218,28 @@ def test_ray_gathering_shoots_a_lamp_shades_inside_as_progressive_refinement_doe
     err_shot, err_gathered = rel_rmse(shot, ref), rel_rmse(gathered, ref)
     assert err_shot < 0.6 * err_gathered, (err_shot, err_gathered)
     assert err_shot < 0.08, err_shot
+
+
+def test_ray_gathering_casts_a_shifted_lattice_with_less_noise_than_jittered_strata(monkeypatch):
+    # Every receiver's gather rays are one rank-1 lattice, shifted at random for each receiver
+    # (randomised quasi-Monte Carlo): two seeds of the Cornell box at the default 16 samples
+    # (256 rays) differ by 1.7 % (luminance RMSE over the corners, the light left out), where
+    # jittered 16 × 16 strata differ by 2.2 %.
+    from radiosity_baker.core import solver
+    from radiosity_baker.core.formfactor import stratified_unit_square
+    scene = ds.to_scene(ds.cornell_box(8), ds.CORNELL_MATERIALS)
+    light = list(ds.CORNELL_MATERIALS).index("Light")
+
+    def spread():
+        runs = []
+        for seed in (0, 1):
+            r = bake_scene(scene, BakeSettings(solver="RAY_GATHER", seed=seed, side_output="FRONT"))
+            g = r.scene.geometry
+            keep = (g.faces >= 0) & (np.asarray(g.face_material) != light)[:, None]
+            runs.append(r.corner_radiance[keep])
+        return rel_rmse(*runs)
+
+    lattice = spread()
+    monkeypatch.setattr(solver, "_lattice", lambda n: stratified_unit_square(n, np.random.default_rng(n)))
+    jittered = spread()
+    assert lattice < 1.95e-2 < jittered, (lattice, jittered)
