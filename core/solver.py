@@ -1133,7 +1133,7 @@ def escape_fractions(h, caster, offset, n=32, seed=0):
 class _Context:
     """What both solver families share: the hierarchy's weights, the initial light."""
 
-    def __init__(self, h, direct_irradiance, rows):
+    def __init__(self, h, direct_irradiance, rows, unit_direct=None):
         self.h = h
         self.rows = rows
         self.R = h.n_receivers
@@ -1155,7 +1155,7 @@ class _Context:
         self.translucent = bool(h.receiver_tau.any())
         self._reached = None                     # the reached set ambient() last measured
         #: (R,) or None: the Blender lights' irradiance per unit power (see solve_steps).
-        self.unit_direct = None
+        self.unit_direct = unit_direct
 
     def scatter(self, incident):
         """:func:`_scatter`, without the transmitted term when nothing is translucent."""
@@ -1282,8 +1282,7 @@ def solve_steps(h, direct_irradiance, caster, settings, tol=TOLERANCES, rows=Non
     if own:
         rows = form_factor_rows(h, caster, settings, tol)
     rows.reset_counts()
-    ctx = _Context(h, direct_irradiance, rows)
-    ctx.unit_direct = unit_direct
+    ctx = _Context(h, direct_irradiance, rows, unit_direct)
     method = choose_solver(h, settings)
     try:
         if method == "PROGRESSIVE":
@@ -1747,7 +1746,8 @@ def _ray_gathering(ctx, settings):
             em_rows.update(zip((int(p) for p in todo[a:a + batch]), got))
         mine = np.isin(h.element_patch, second)
         corner_b = np.where(mine[:, None, None], B[ev], 0.0) * valid
-        D[np.unique(ev[mine][w[mine] > 0])] = B[np.unique(ev[mine][w[mine] > 0])]
+        theirs = np.unique(ev[mine][w[mine] > 0])
+        D[theirs] = B[theirs]
         inc_s = (yield from in_background(_incident, [em_rows[int(p)] for p in second], corner_b,
                                           w, reachable, ev, R, fraction=0.2,
                                           message="bright surfaces"))[rep][cluster]
@@ -1834,15 +1834,15 @@ def _bright_patches(h, light, w, factor=None, cap=_BRIGHT_PATCHES):
         return np.zeros(0, np.int64)
     mean = power[lit].sum() / area[lit].sum()
     bright = np.flatnonzero(power > factor * mean * np.maximum(area, 1e-300))
-    p_group = h.patch_face + F * (np.arange(h.n_patches) >= P0)
-    emitting = h.patch_emission.max(axis=1) > 0
-    out = []
-    for g in bright[np.argsort(-power[bright], kind="stable")]:
-        patches = np.flatnonzero((p_group == g) & ~emitting)
-        if len(out) + len(patches) > cap:
-            break
-        out.extend(patches.tolist())
-    return np.array(sorted(out), np.int64)
+    ranked = bright[np.argsort(-power[bright], kind="stable")]
+    rank = np.full(2 * F, -1)
+    rank[ranked] = np.arange(len(ranked))
+    # Whole faces, the brightest first, until the next would pass ``cap`` patches.
+    p_rank = rank[h.patch_face + F * (np.arange(h.n_patches) >= P0)]
+    p_rank[h.patch_emission.max(axis=1) > 0] = -1
+    count = np.bincount(p_rank[p_rank >= 0], minlength=len(ranked))
+    taken = int(np.searchsorted(np.cumsum(count), cap, side="right"))
+    return np.flatnonzero((p_rank >= 0) & (p_rank < taken)).astype(np.int64)
 
 
 def _extrapolated(L, res, last, power):
