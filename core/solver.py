@@ -35,6 +35,7 @@ limits, and report an error estimate and the energy balance.
 """
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import cached_property
 import os
 import time
 
@@ -44,6 +45,7 @@ from .steps import Step, drive, in_background
 from .hemicube import hemicube_cells, local_frames
 from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons,
                          stratified_unit_square, sub_templates)
+from .raycast import RayCaster
 from .tolerances import TOLERANCES
 
 #: Rec. 709 luminance weights: how unshot RGB power is ranked and measured.
@@ -112,12 +114,11 @@ def _lattice(n):
 
 def _cosine_directions(uv, normals):
     """(k, n, 3) cosine-weighted directions (Malley's method) about ``normals`` (k, 3) from unit-
-    square samples ``uv`` (k, n, 2)."""
+    square samples ``uv`` (k, n, 2), in ``uv``'s float type."""
     rad = np.sqrt(uv[..., 0])
-    phi = 2 * np.pi * uv[..., 1]
-    f = local_frames(normals)[:, None]                                    # (k, 1, 3, 3)
-    return ((rad * np.cos(phi))[..., None] * f[..., 0, :] + (rad * np.sin(phi))[..., None] * f[..., 1, :]
-            + np.sqrt(1 - uv[..., 0])[..., None] * f[..., 2, :])
+    phi = (2 * np.pi) * uv[..., 1]
+    local = np.stack([rad * np.cos(phi), rad * np.sin(phi), np.sqrt(1 - uv[..., 0])], axis=-1)
+    return local @ local_frames(normals).astype(uv.dtype, copy=False)   # (k, n, 3) @ (k, 3, 3)
 
 
 def _map_param(parent, is_quad, local, shared=False):
@@ -299,6 +300,44 @@ class _Rows:
         self.emitter = h.patch_emission.max(axis=1) > 0
         self.samples[self.emitter] = max(settings.visibility_samples, settings.light_samples)
         self.emitter_light = _emitter_light(h, self.emitter)
+
+    @cached_property
+    def leaf_scene(self):
+        """The gather rays' Embree scene, whose triangles are the elements themselves where a
+        face has several: a hit names its element and its weights at once (Embree's
+        barycentrics), with no search of the face's quadtree for it. Faces of one element, and
+        quads that are not flat (their elements' triangles would not lie in the face's), keep the
+        face's own triangles.
+
+        Returns
+        -------
+        None when every face is one element, else (caster, face, elem, second):
+        caster : RayCaster — its rays are counted in ``self.caster``'s
+        face : (t,) int64 — each triangle's input face
+        elem : (t,) int64 — its side-0 element, −1 where it is the face's own
+        second : (t,) bool — it is a (0, 2, 3) half (of the face's quad, or of its element's)
+        """
+        h, grid = self.h, self.h.grid
+        counts = np.diff(h.face_elements)
+        c, n = grid.corners, grid.normal
+        size = np.linalg.norm(c[:, 2] - c[:, 0], axis=1)
+        lift = np.abs(np.einsum("ij,ij->i", c[:, 3] - c[:, 0], n))
+        split = (counts > 1) & (~grid.is_quad | (lift <= 1e-7 * size))
+        if not split.any():
+            return None
+        F = len(c)
+        tris, t_face = grid.triangles()
+        t_second = np.arange(len(t_face)) >= F
+        whole = ~split[t_face]
+        leaf = np.flatnonzero(split[np.repeat(np.arange(F), counts)])
+        poly = self.element_polygon[leaf]
+        quad = np.flatnonzero(h.element_nverts[leaf] == 4)
+        tris = np.concatenate([tris[whole], poly[:, [0, 1, 2]], poly[quad][:, [0, 2, 3]]])
+        elem = np.concatenate([np.full(int(whole.sum()), -1), leaf, leaf[quad]])
+        face = np.concatenate([t_face[whole], h.element_face[leaf], h.element_face[leaf[quad]]])
+        second = np.concatenate([t_second[whole], np.zeros(len(leaf), bool),
+                                 np.ones(len(quad), bool)])
+        return RayCaster(tris, threads=1), face, elem, second
 
     def reset_counts(self):
         """Start a solve's statistics (rows computed, their time, rays skipped) from zero."""
@@ -552,21 +591,46 @@ class _Rows:
         E0 = h.n_elements // 2
         # One lattice, shifted at random for each receiver (randomised quasi-Monte Carlo):
         # 31 % less noise than jittered strata at 256 rays on the Cornell box.
-        uv = (_lattice(n)[None] + rng.random((len(rr), 1, 2))) % 1.0
+        # In float32, as Embree takes them (three times faster than float64 here).
+        uv = _lattice(n).astype(np.float32)[None] + rng.random((len(rr), 1, 2)).astype(np.float32)
+        uv -= uv >= 1
         dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
         org = np.repeat(self.r_origin[rr], n, axis=0)
-        prim, t, bu, bv = self.caster.intersect(org, dirs, barycentric=True)
+        scene = self.leaf_scene
+        if scene is None:
+            prim, t, bu, bv = self.caster.intersect(org, dirs, barycentric=True)
+        else:
+            caster, t_face, t_elem, t_second = scene
+            prim, t, bu, bv = caster.intersect(org, dirs, barycentric=True)
+            self.caster.rays_cast += len(org)
         hit = np.flatnonzero(prim >= 0)
         p = prim[hit]
-        face = self.prim_face[p]
+        if scene is None:
+            face, elem, second = self.prim_face[p], np.full(len(p), -1), p >= F
+        else:
+            face, elem, second = t_face[p], t_elem[p], t_second[p]
         side = (np.einsum("ij,ij->i", dirs[hit], h.grid.normal[face]) > 0).astype(np.int64)
         u, v = bu[hit].astype(np.float64), bv[hit].astype(np.float64)
-        second = p >= F                    # the (0, 2, 3) half of a quad
         zero = np.zeros_like(u)
         wts = np.stack([1 - u - v, np.where(second, zero, u), np.where(second, u, v),
                         np.where(second, v, zero)], axis=1)
         col = h.corner_receiver[face, :, side]                            # (k, 4)
-        look = np.flatnonzero(~self.face_single[face])
+        on = np.flatnonzero(elem >= 0)
+        if len(on):
+            # A hit on an element's own triangle: its corners; a quad's weights bilinear, from
+            # the hit's place in the element's unit square (Embree's barycentrics of a hair
+            # outside its triangle kept on it).
+            e = elem[on]
+            col[on] = h.element_vertices[e + side[on] * E0]
+            q = np.flatnonzero(h.element_nverts[e] == 4)
+            uq, vq, sq = np.maximum(u[on[q]], 0.0), np.maximum(v[on[q]], 0.0), second[on[q]]
+            over = np.maximum(uq + vq, 1.0)
+            uq, vq = uq / over, vq / over
+            a_ = np.where(sq, uq, uq + vq)
+            b_ = np.where(sq, uq + vq, vq)
+            wts[on[q]] = np.stack([(1 - a_) * (1 - b_), a_ * (1 - b_), a_ * b_, (1 - a_) * b_],
+                                  axis=1)
+        look = np.flatnonzero(~self.face_single[face] & (elem < 0))
         if len(look):
             pts = org[hit[look]] + dirs[hit[look]] * t[hit[look], None]
             lat = h.grid.hit_to_lattice(face[look], second[look], u[look], v[look], pts)
@@ -595,7 +659,7 @@ class _Rows:
             for lo, hi, r0 in zip(cut[:-1], cut[1:], range(0, len(rr), m)):
                 f = flat[lo:hi] - r0 * R
                 dense = np.bincount(f, w_keep[lo:hi], minlength=m * R)
-                k = np.flatnonzero(dense)                 # every weight kept is > 0
+                k = np.flatnonzero(dense > 0)             # every weight kept is > 0 (a bool scan: 5× faster than one of floats)
                 keys.append(k + r0 * R)
                 parts.append(dense[k])
             key, sums = np.concatenate(keys), np.concatenate(parts)
