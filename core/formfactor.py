@@ -98,7 +98,7 @@ def move_toward(points, targets, distance):
     along the shooter's normal: that would push a point on a shared edge through the
     neighbouring face), and lightmap samples are moved off their face's border."""
     d = targets - points
-    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    n = np.sqrt(np.einsum("...j,...j->...", d, d))[..., None]
     return points + d * np.minimum(distance / np.maximum(n, 1e-300), 0.5)
 
 
@@ -129,19 +129,18 @@ def sample_polygons(polygons, is_quad, uv):
     """
     if uv.ndim == 2:
         uv = np.broadcast_to(uv, (polygons.shape[0],) + uv.shape)
-    u = uv[..., 0:1]
-    v = uv[..., 1:2]
-    v0, v1, v2, v3 = (polygons[:, None, i, :] for i in range(4))
-    # Bilinear: v0 + u(v1 − v0) + v(v3 − v0) + uv(v0 − v1 + v2 − v3); triangles are remapped
-    # area-uniformly (u ← √u, and v scaled by it) on the rows that are triangles only.
-    e1 = v1 - v0
-    e3 = v3 - v0
-    out = v0 + u * e1 + v * e3 + (u * v) * (v0 - v1 + v2 - v3)
-    tri = np.flatnonzero(~is_quad)
-    if len(tri):
-        su = np.sqrt(u[tri])
-        out[tri] = (1 - su) * v0[tri] + su * (1 - v[tri]) * v1[tri] + su * v[tri] * v2[tri]
-    return out
+    u, v = uv[..., 0], uv[..., 1]
+    # Each sample's weights on the four corners, then one batched (s, 4) @ (4, 3) per polygon:
+    # bilinear for quads; triangles remapped area-uniformly (u ← √u, v scaled by it).
+    tri = ~np.asarray(is_quad, bool)[:, None]
+    su = np.where(tri, np.sqrt(u), u)
+    a = 1 - su
+    w = np.empty(u.shape + (4,))
+    w[..., 0] = np.where(tri, a, a * (1 - v))
+    w[..., 1] = su * (1 - v)
+    w[..., 2] = su * v
+    w[..., 3] = np.where(tri, 0.0, a * v)
+    return w @ polygons
 
 
 def sub_templates(s):

@@ -81,8 +81,12 @@ class RayCaster:
         return self._run_chunked(self._occluded_chunk, origins, targets)
 
     def _intersect_chunk(self, origins, directions):
-        norm = np.linalg.norm(directions, axis=1)
-        # Unit directions (normalised in float64) so tfar is a length in scene units.
+        # Unit directions so tfar is a length in scene units: normalised in float64, or in
+        # float32 when they come as float32 (the gather rays: a quarter of this call's time).
+        if directions.dtype == np.float32:
+            norm = np.sqrt(np.einsum("ij,ij->i", directions, directions))
+        else:
+            norm = np.linalg.norm(directions, axis=1)
         dirs = np.ascontiguousarray(directions / np.where(norm > 0, norm, 1.0)[:, None], dtype=np.float32)
         org = np.ascontiguousarray(origins - self.centre, dtype=np.float32)
         res = self._scene.run(org, dirs, query="INTERSECT", output=1)

@@ -112,6 +112,13 @@ def _lattice(n):
     return _LATTICES[n]
 
 
+def _wrapped(x):
+    """``x`` in [0, 2) wrapped into [0, 1), in place: the same values as ``x % 1.0`` (x − 1 is
+    exact there), at a third of its cost."""
+    x -= x >= 1
+    return x
+
+
 def _sum_by_key(key, val):
     """(unique keys, the sum of ``val`` for each): non-negative int64 ``key`` sorted with each
     entry's index in its low bits (one sort of plain integers, not np.unique's argsort: 40 %
@@ -484,7 +491,7 @@ class _Rows:
         n = len(pair)
         rr = r_idx[pair]
         base = stratified_unit_square(k, rng)
-        uv = (base[None] + rng.random((n, 1, 2))) % 1.0
+        uv = _wrapped(base[None] + rng.random((n, 1, 2)))
         pts = sample_polygons(self.element_polygon[elem], h.element_nverts[elem] == 4, uv)
         ns = n_s[s_loc[pair]]
         org = np.repeat(self.r_origin[rr], k, axis=0)
@@ -517,7 +524,7 @@ class _Rows:
         for a in range(0, len(receivers), chunk):
             rr = receivers[a:a + chunk]
             base = stratified_unit_square(n, rng)
-            uv = (base[None] + rng.random((len(rr), 1, 2))) % 1.0          # (k, n, 2)
+            uv = _wrapped(base[None] + rng.random((len(rr), 1, 2)))         # (k, n, 2)
             dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
             org = np.repeat(self.r_origin[rr], n, axis=0)
             prim, t = self.caster.intersect(org, dirs)
@@ -560,7 +567,7 @@ class _Rows:
         chunk = max(1, (1 << 20) // n)
         for a in range(0, len(receivers), chunk):
             rr = receivers[a:a + chunk]
-            uv = (stratified_unit_square(n, rng)[None] + rng.random((len(rr), 1, 2))) % 1.0
+            uv = _wrapped(stratified_unit_square(n, rng)[None] + rng.random((len(rr), 1, 2)))
             dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
             prim, _ = self.caster.intersect(np.repeat(self.r_origin[rr], n, axis=0), dirs)
             face = self.prim_face[np.maximum(prim, 0)]
@@ -618,8 +625,8 @@ class _Rows:
         # One lattice, shifted at random for each receiver (randomised quasi-Monte Carlo):
         # 31 % less noise than jittered strata at 256 rays on the Cornell box.
         # In float32, as Embree takes them (three times faster than float64 here).
-        uv = _lattice(n).astype(np.float32)[None] + rng.random((len(rr), 1, 2)).astype(np.float32)
-        uv -= uv >= 1
+        uv = _wrapped(_lattice(n).astype(np.float32)[None]
+                      + rng.random((len(rr), 1, 2)).astype(np.float32))
         dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
         org = np.repeat(self.r_origin[rr], n, axis=0)
         scene = self.leaf_scene
@@ -1210,9 +1217,9 @@ def escape_fractions(h, caster, offset, n=32, seed=0):
     for a in range(0, P, chunk):
         b = min(P, a + chunk)
         k = b - a
-        uv = (stratified_unit_square(n, rng)[None] + rng.random((k, 1, 2))) % 1.0
+        uv = _wrapped(stratified_unit_square(n, rng)[None] + rng.random((k, 1, 2)))
         pts = sample_polygons(h.patch_polygon[a:b], h.patch_is_quad[a:b], uv)
-        d = (stratified_unit_square(n, rng)[None] + rng.random((k, 1, 2))) % 1.0
+        d = _wrapped(stratified_unit_square(n, rng)[None] + rng.random((k, 1, 2)))
         normal = h.patch_normal[a:b]
         dirs = _cosine_directions(d, normal)
         org = pts + normal[:, None, :] * offset
