@@ -85,6 +85,9 @@ _EMITTER_PENUMBRA = 8
 _EMITTER_PENUMBRA_MAX = 256
 #: Rays in one batch of that re-measure (its arrays stay near 100 MB).
 _PENUMBRA_RAYS = 1 << 19
+#: The gather rays' scene of elements (:meth:`_Rows.leaf_scene`) is built up to this many
+#: elements in faces of several (about 0.2 kB each in Embree's scene).
+_LEAF_SCENE_MAX = 1 << 22
 _UNIT_QUAD = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 _UNIT_TRI = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
 
@@ -352,6 +355,8 @@ class _Rows:
         t_second = np.arange(len(t_face)) >= F
         whole = ~split[t_face]
         leaf = np.flatnonzero(split[np.repeat(np.arange(F), counts)])
+        if len(leaf) > _LEAF_SCENE_MAX:
+            return None                 # (its memory: the quadtree search finds them instead)
         poly = self.element_polygon[leaf]
         quad = np.flatnonzero(h.element_nverts[leaf] == 4)
         tris = np.concatenate([tris[whole], poly[:, [0, 1, 2]], poly[quad][:, [0, 2, 3]]])
