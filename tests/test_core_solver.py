@@ -166,3 +166,21 @@ def test_furnace_in_a_sharp_wedge(apex_deg, rtol):
     result = bake_scene(scene, BakeSettings(strict=True, unshot_threshold=0.002))
     corners = result.corner_radiance[result.scene.geometry.faces >= 0]
     assert np.allclose(corners, 2.0, rtol=rtol), (corners.min(), corners.max())
+
+
+def test_sum_by_key_and_wrapped_match_numpy():
+    # The gather table's dedupe (one sort of packed keys) against np.unique + bincount, and the
+    # shifts' wrap against % 1.0 — exactly, including keys too wide to pack.
+    from radiosity_baker.core.solver import _sum_by_key, _wrapped
+    rng = np.random.default_rng(3)
+    for n, high in ((0, 1), (1, 5), (5000, 40), (5000, 1 << 50)):
+        key = rng.integers(0, high, n).astype(np.int64)
+        val = rng.random(n)
+        k, s = _sum_by_key(key, val)
+        k0, inv = np.unique(key, return_inverse=True)
+        assert np.array_equal(k, k0)
+        assert np.allclose(s, np.bincount(inv.ravel(), val, minlength=len(k0)), rtol=1e-12)
+    x = rng.random((1000, 2)) + rng.random((1000, 2))
+    assert np.array_equal(_wrapped(x.copy()), x % 1.0)
+    x32 = (rng.random((1000, 2)) + rng.random((1000, 2))).astype(np.float32)
+    assert np.array_equal(_wrapped(x32.copy()), x32 % np.float32(1.0))

@@ -243,3 +243,29 @@ def test_ray_gathering_casts_a_shifted_lattice_with_less_noise_than_jittered_str
     monkeypatch.setattr(solver, "_lattice", lambda n: stratified_unit_square(n, np.random.default_rng(n)))
     jittered = spread()
     assert lattice < 1.95e-2 < jittered, (lattice, jittered)
+
+
+def test_ray_gathering_hits_elements_in_their_own_scene_as_the_quadtree_finds_them(monkeypatch):
+    # The gather rays are cast at a scene of the elements' own triangles where a face has
+    # several: a hit names its element and (from Embree's barycentrics) its weights, with no
+    # search of the face's quadtree. The same rays land on the same elements with the same
+    # weights (bilinear on the Cornell box's trapezoid walls: Newton's inversion is exact), so
+    # the bake is the one the search gives, to float32 rounding (a quad half's weights mapped
+    # the wrong way round makes it 0.6 % off).
+    from radiosity_baker.core import solver
+    scene = ds.to_scene(ds.cornell_box(8), ds.CORNELL_MATERIALS)
+    settings = BakeSettings(solver="RAY_GATHER", side_output="FRONT")
+    built = []
+    leaf_scene = solver._Rows.leaf_scene.func
+
+    def spy(rows):
+        got = leaf_scene(rows)
+        built.append(got)
+        return got
+
+    monkeypatch.setattr(solver._Rows, "leaf_scene", property(spy))
+    hits = bake_scene(scene, settings).corner_radiance
+    assert built and built[0] is not None and (built[0][2] >= 0).any()
+    monkeypatch.setattr(solver._Rows, "leaf_scene", property(lambda rows: None))
+    searched = bake_scene(scene, settings).corner_radiance
+    assert rel_rmse(hits, searched) < 1e-4, rel_rmse(hits, searched)      # measured 2e-6
