@@ -54,13 +54,13 @@ class RayCaster:
         self.rays_cast = 0
 
     def _occluded_chunk(self, origins, targets):
-        d = (targets - origins).astype(np.float32)
-        dist = np.linalg.norm(d, axis=1).astype(np.float32)
+        d = targets - origins
+        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
         # Unit directions so tfar is a length; zero-length segments are trivially visible.
-        safe = np.where(dist > 0, dist, 1.0).astype(np.float32)
-        dirs = np.ascontiguousarray(d / safe[:, None], dtype=np.float32)
-        org = np.ascontiguousarray(origins - self.centre, dtype=np.float32)
-        tfar = np.ascontiguousarray(dist, dtype=np.float32)
+        d /= np.where(dist > 0, dist, 1.0)[:, None]
+        dirs = d.astype(np.float32)
+        org = (origins - self.centre).astype(np.float32)
+        tfar = dist.astype(np.float32)
         res = self._scene.run(org, dirs, dists=tfar, query="OCCLUDED")
         return (np.asarray(res) != 0) | (dist <= 0)  # True = visible (embreex: -1 free, 0 blocked)
 
