@@ -17,6 +17,9 @@ Every time below is measured in this run on this machine; only the references ar
   per texel: the oracle averages 10 texels per corner). Its values are not used.
 - **Our time**: ``radiosity_baker.bake()`` from the Blender scene to written colour attributes
   (export, hierarchy, solve, write).
+- **Repeats**: a run shorter than 10 s — ours or Cycles' — is timed up to three times and the
+  fastest kept (the values are the same each time: the seeds are fixed); this shared machine's
+  speed drifts by up to a third between minutes, and short runs feel it most.
 - **Peak memory**: the process's resident memory above what it held before the run (sampled
   every 5 ms). Cycles reuses the memory its earlier bakes in the process allocated, so its
   figures after the first read near 0; ours are what a bake adds to a Blender session.
@@ -173,17 +176,43 @@ def time_at(points, error):
     return None
 
 
+#: Runs shorter than this many seconds — ours and Cycles' alike — are timed up to
+#: :data:`REPEATS` times and the fastest kept (this shared 2-core machine's speed drifts by a
+#: third between minutes; a run's values are the same each time: the seeds are fixed).
+REPEAT_UNDER_S = 10.0
+REPEATS = 3
+
+
+def best_of(run):
+    """``run()`` → (seconds, …) repeated while shorter than :data:`REPEAT_UNDER_S`, up to
+    :data:`REPEATS` times: the fastest run's seconds with the first run's other results."""
+    first = run()
+    seconds = first[0]
+    for _ in range(REPEATS - 1):
+        if seconds >= REPEAT_UNDER_S:
+            break
+        seconds = min(seconds, run()[0])
+    return (seconds,) + tuple(first[1:])
+
+
 def run_ours(make, kw, ref, noise):
-    objects = make()
-    with PeakMemory() as mem:
-        t = time.perf_counter()
-        report = radiosity_baker.bake(**kw)
-        seconds = time.perf_counter() - t
+    def once():
+        objects = make()
+        radiosity_baker.clear()            # a repeat is a bake, not a relight of the last
+        with PeakMemory() as mem:
+            t = time.perf_counter()
+            report = radiosity_baker.bake(**kw)
+            seconds = time.perf_counter() - t
+        assert not report.relit
+        values = (None if ref is None else
+                  stack({o.name: corner_radiance(o) for o in measured(objects)}, objects))
+        return seconds, mem.mb, report, values
+
+    seconds, mb, report, values = best_of(once)
     if ref is None:
-        return seconds, None, None, mem.mb, report
-    values = stack({o.name: corner_radiance(o) for o in measured(objects)}, objects)
+        return seconds, None, None, mb, report
     err = relative_rmse(values, ref)
-    return seconds, err, corrected(err, noise), mem.mb, report
+    return seconds, err, corrected(err, noise), mb, report
 
 
 def run_cycles(make, spp, ref, noise):
@@ -193,10 +222,15 @@ def run_cycles(make, spp, ref, noise):
     values = stack(cycles_oracle.bake_corner_radiance(measured(objects), spp, seed=1), objects)
     oracle_s = time.perf_counter() - t
     err = relative_rmse(values, ref) if ref is not None else None
-    objects = make()
-    with PeakMemory() as mem:
-        seconds = cycles_vertex_bake_seconds(measured(objects), spp * len(cycles_oracle._INSIDE))
-    return seconds, mem.mb, err, corrected(err, noise) if err is not None else None, oracle_s
+    def once():
+        objects = make()
+        with PeakMemory() as mem:
+            seconds = cycles_vertex_bake_seconds(measured(objects),
+                                                 spp * len(cycles_oracle._INSIDE))
+        return seconds, mem.mb
+
+    seconds, mb = best_of(once)
+    return seconds, mb, err, corrected(err, noise) if err is not None else None, oracle_s
 
 
 # -- the scenes' runs --------------------------------------------------------------------------
