@@ -88,9 +88,6 @@ _PENUMBRA_RAYS = 1 << 19
 #: The gather rays' scene of elements (:meth:`_Rows.leaf_scene`) is built up to this many
 #: elements in faces of several (about 0.2 kB each in Embree's scene).
 _LEAF_SCENE_MAX = 1 << 22
-#: A progressive relight's steps take this many times *Shots per Step* (its rows are cached:
-#: the office's relight 1.2 → 0.7 s, in as many shots).
-_RELIGHT_BATCH = 4
 _UNIT_QUAD = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 _UNIT_TRI = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
 
@@ -1262,7 +1259,6 @@ class _Context:
         self._reached = None                     # the reached set ambient() last measured
         #: (R,) or None: the Blender lights' irradiance per unit power (see solve_steps).
         self.unit_direct = unit_direct
-        self.relight = False                     # a relight of the bake that cached ``rows``
 
     def scatter(self, incident):
         """:func:`_scatter`, without the transmitted term when nothing is translucent."""
@@ -1375,7 +1371,7 @@ def form_factor_rows(h, caster, settings, tol=TOLERANCES):
 
 
 def solve_steps(h, direct_irradiance, caster, settings, tol=TOLERANCES, rows=None,
-                unit_direct=None, relight=False):
+                unit_direct=None):
     """:func:`solve` in steps (see :mod:`radiosity_baker.core.steps`): one shooting step or
     sweep per ``next()``, each yielding its unshot fraction and a preview of the (R, 3) receiver
     radiance so far (with the ambient term); returns the :class:`Solution`.
@@ -1384,14 +1380,12 @@ def solve_steps(h, direct_irradiance, caster, settings, tol=TOLERANCES, rows=Non
     ``h`` may have other colours): what it holds is not computed again. Without it the solve
     makes its own and closes it. ``unit_direct`` (R,): the Blender lights' irradiance per unit
     power, summed over them — colour-free, it picks what ray gathering shoots analytically, so
-    that a relight (other colours, other strengths) picks what the bake did. ``relight``: this
-    solve is a relight of ``rows``' bake (progressive shooting then takes larger steps)."""
+    that a relight (other colours, other strengths) picks what the bake did."""
     own = rows is None
     if own:
         rows = form_factor_rows(h, caster, settings, tol)
     rows.reset_counts()
     ctx = _Context(h, direct_irradiance, rows, unit_direct)
-    ctx.relight = relight
     method = choose_solver(h, settings)
     try:
         if method == "PROGRESSIVE":
@@ -1490,9 +1484,6 @@ def _progressive(ctx, settings, tol):
         amb = np.maximum(amb, 0.0)
         return np.maximum(L + np.where(gathered[:, None], ctx.albedo * amb[None, :], 0.0), 0.0)
 
-    # A relight (the rows cached by its bake): steps of more shots, so that each step's fixed
-    # cost — the patches' ranking, the ambient term, over every element — is paid fewer times.
-    relight = ctx.relight
     t_start = time.perf_counter()
     frac, message = 0.0, "shooting"
     while total0 > 0:
@@ -1508,18 +1499,12 @@ def _progressive(ctx, settings, tol):
             extra_all = patch_albedo * np.maximum(amb, 0.0)[None, :] * receives[:, None]
         # Patches are ranked by what they would shoot now: unshot plus the overshoot.
         rank = patch_size(extra_all) if settings.overshoot else size
-        k = min(settings.shots_per_step * _RELIGHT_BATCH if relight else settings.shots_per_step,
-                step_cap, int((rank > 0).sum()))
+        k = min(settings.shots_per_step, step_cap, int((rank > 0).sum()))
         if k == 0:
             break
         chosen = np.argpartition(-rank, k - 1)[:k]
         chosen = chosen[np.argsort(-rank[chosen])]
         chosen = chosen[rank[chosen] > 0]
-        if relight and len(chosen) > settings.shots_per_step:
-            # Past a usual step's shots, only patches whose rows the bake cached: no rays.
-            more = chosen[settings.shots_per_step:]
-            chosen = np.concatenate([chosen[:settings.shots_per_step],
-                                     more[[int(p) in rows.cache for p in more]]])
         extra = extra_all[chosen]
         # The chosen patches' elements (disjoint), and each one's overshoot (n, 1, 3).
         elems = np.concatenate([patch_order[patch_start[p]:patch_start[p + 1]] for p in chosen])
