@@ -95,11 +95,7 @@ class FaceGrid:
         triangle's second and third vertex. Exact for triangles and parallelograms; other quads
         fall back to :meth:`world_to_lattice` on ``points`` (k, 3)."""
         q = self.is_quad[face]
-        # Embree's barycentrics of a hit on an edge can fall a float32 hair outside the
-        # triangle (−1e-7): kept on the face, or the hit would find no element and be lost.
-        u, v = np.maximum(u, 0.0), np.maximum(v, 0.0)
-        over = np.maximum(u + v, 1.0)
-        u, v = u / over, v / over
+        u, v = clamped_barycentrics(u, v)
         s = np.where(q & ~second, u + v, u)
         t = np.where(q & second, u + v, v)
         S = self.scale
@@ -197,6 +193,19 @@ class Leaves:
     def concat(parts):
         return Leaves(*(np.concatenate([getattr(p, k) for p in parts])
                         for k in ("face", "level", "i", "j", "down", "patch")))
+
+
+def clamped_barycentrics(u, v):
+    """Embree's barycentrics (u, v) of hits kept inside their triangle: on an edge they can fall
+    a float32 hair outside it (−1e-7), and such a hit would find no element and be lost."""
+    u, v = np.maximum(u, 0.0), np.maximum(v, 0.0)
+    over = np.maximum(u + v, 1.0)
+    return u / over, v / over
+
+
+def bilinear_weights(s, t):
+    """(k, 4) bilinear weights of the corners (0,0), (1,0), (1,1), (0,1) at unit-square (s, t)."""
+    return np.stack([(1 - s) * (1 - t), s * (1 - t), s * t, (1 - s) * t], axis=1)
 
 
 def _leaf_lattice(grid, leaves):
@@ -361,9 +370,7 @@ class Hierarchy:
             u, v, d, qq = du[hit], dv[hit], dn[hit], q[t]
             w = np.zeros((len(t), 4))
             k = np.flatnonzero(qq)                          # quads: bilinear
-            uk, vk = u[k], v[k]
-            w[k, 0], w[k, 1] = (1 - uk) * (1 - vk), uk * (1 - vk)
-            w[k, 2], w[k, 3] = uk * vk, (1 - uk) * vk
+            w[k] = bilinear_weights(u[k], v[k])
             k = np.flatnonzero(~qq & ~d)                    # upright triangles
             w[k, 0], w[k, 1], w[k, 2] = 1 - u[k] - v[k], u[k], v[k]
             k = np.flatnonzero(~qq & d)                     # upside-down ones

@@ -45,6 +45,7 @@ from .steps import Step, drive, in_background
 from .hemicube import hemicube_cells, local_frames
 from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons,
                          stratified_unit_square, sub_templates)
+from .hierarchy import bilinear_weights, clamped_barycentrics
 from .raycast import RayCaster
 from .tolerances import TOLERANCES
 
@@ -660,14 +661,10 @@ class _Rows:
             # outside its triangle kept on it).
             e = elem[on]
             col[on] = h.element_vertices[e + side[on] * E0]
-            q = np.flatnonzero(h.element_nverts[e] == 4)
-            uq, vq, sq = np.maximum(u[on[q]], 0.0), np.maximum(v[on[q]], 0.0), second[on[q]]
-            over = np.maximum(uq + vq, 1.0)
-            uq, vq = uq / over, vq / over
-            a_ = np.where(sq, uq, uq + vq)
-            b_ = np.where(sq, uq + vq, vq)
-            wts[on[q]] = np.stack([(1 - a_) * (1 - b_), a_ * (1 - b_), a_ * b_, (1 - a_) * b_],
-                                  axis=1)
+            q = on[h.element_nverts[e] == 4]
+            uq, vq = clamped_barycentrics(u[q], v[q])
+            wts[q] = bilinear_weights(np.where(second[q], uq, uq + vq),
+                                      np.where(second[q], uq + vq, vq))
         look = np.flatnonzero(~self.face_single[face] & (elem < 0))
         if len(look):
             pts = org[hit[look]] + dirs[hit[look]] * t[hit[look], None]
