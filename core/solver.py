@@ -1105,15 +1105,26 @@ def _near_entries(got, reachable, ev):
     return near_r, near_e, near_c
 
 
-def _incident(got, corner_values, w, reachable, ev, R, pool=None):
+#: Far entries above which :func:`_incident` splits them over two threads: below it the
+#: threads' GIL hand-overs cost more than they save (the office's 16-patch steps, 0.2 M entries:
+#: 3.1 ms on two threads, 2.5 ms on one; 0.8 M: 9.8 against 11.8 ms).
+_INCIDENT_SPLIT = 1 << 19
+
+
+def _incident(got, corner_values, w, reachable, ev, R, pool=None, elements=None):
     """(R, 3) Σ F·L over the rows ``got``: what each receiver gathers (radiance units, before
     reflection) from shooters whose element corners carry ``corner_values`` (E, 4, 3); the far
-    entries in two halves on ``pool``'s threads, given one."""
+    entries of a large gather in two halves on ``pool``'s threads, given one. ``elements``: the
+    shooters' elements, when known (only their means are then formed)."""
     # Far entries gather their element's w-weighted mean (3 values an entry, not 4 corners × 3);
     # near entries their own corner coefficients, as :func:`_entries` has them.
     near = [g for g in got if len(g[3])]
     # One band at a time: 1-D gathers are several times faster than rows of an (E, 3) array.
-    elem_mean = np.einsum("ek,ekc->ce", w, corner_values)
+    if elements is None:
+        elem_mean = np.einsum("ek,ekc->ce", w, corner_values)
+    else:
+        elem_mean = np.zeros((3, len(w)))
+        elem_mean[:, elements] = np.einsum("ek,ekc->ce", w[elements], corner_values[elements])
 
     def far(part):
         r = np.concatenate([g[0] for g in part]).astype(np.intp)
@@ -1122,7 +1133,7 @@ def _incident(got, corner_values, w, reachable, ev, R, pool=None):
         return np.stack([np.bincount(r, f * np.take(elem_mean[c], e), minlength=R)
                          for c in range(3)], axis=1)
 
-    if pool is not None and len(got) > 1:
+    if pool is not None and len(got) > 1 and sum(len(g[0]) for g in got) > _INCIDENT_SPLIT:
         a, b = pool.map(far, [got[0::2], got[1::2]])
         out = a + b
     else:
@@ -1450,7 +1461,8 @@ def _progressive(ctx, settings, tol):
     def patch_size(extra=None):
         # Unsigned, corner by corner: overshooting leaves corners of one patch above and below
         # zero, which a signed sum would cancel. With ``extra`` (P, 3): of unshot + overshoot.
-        c = corner_unshot if extra is None else corner_unshot + extra[h.element_patch][:, None, :]
+        c = (corner_unshot if extra is None else
+             corner_unshot + np.take(extra, h.element_patch, axis=0)[:, None, :])
         # (A 2-D product: numpy's stacked (E, 4, 3) @ (3,) is several times slower.)
         lum = (np.abs(c).reshape(-1, 3) @ LUMINANCE).reshape(-1, 4)
         a = h.element_area * np.einsum("ek,ek->e", w, lum)
@@ -1511,11 +1523,12 @@ def _progressive(ctx, settings, tol):
         wanted = [int(p) for p in chosen]
         if all(p in rows.cache for p in wanted):     # a relight: nothing to wait for
             got = rows.get(wanted)
-            incident = _incident(got, corner_unshot, w, reachable, ev, R, rows.pool)
+            incident = _incident(got, corner_unshot, w, reachable, ev, R, rows.pool, elems)
         else:
             got = yield from in_background(rows.get, wanted, fraction=frac, message=message)
             incident = yield from in_background(_incident, got, corner_unshot, w, reachable, ev,
-                                                R, rows.pool, fraction=frac, message=message)
+                                                R, rows.pool, elems, fraction=frac,
+                                                message=message)
         shot_each = (power[chosen] + h.patch_area[chosen, None] * extra) @ LUMINANCE
         shot_total[chosen] += shot_each
         shot = float(shot_each.sum())
