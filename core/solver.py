@@ -591,12 +591,14 @@ class _Rows:
 
         Returns
         -------
-        list of (row, start, col, val), one per chunk of receivers, in order (CSR: entries
-        ``start[i]`` up to the next start belong to ``row[i]``):
+        list of (row, start, col, val, contact), one per chunk of receivers, in order (CSR:
+        entries ``start[i]`` up to the next start belong to ``row[i]``):
         row : (k,) int32 — positions in ``receivers`` of the gathering receivers
         start : (k,) int64 — their first entries
         col : (n,) int32 — the receiver (an element corner) whose radiance an entry gathers
         val : (n,) float32 — its weight
+        contact : (chunk,) int32 — each receiver's rays that met another surface where they
+            start, inside one of its elements (see :meth:`contact_gather`)
 
         ``live`` (R,) bool: corners light can reach. A hit spreads its weight over the corners of
         its element on the gathering receiver's side (when it has any): seen from the room, the
@@ -622,19 +624,15 @@ class _Rows:
             return list(self.pool.map(part, starts, rngs))
         return [part(a, g) for a, g in zip(starts, rngs)]
 
-    def _corner_table_part(self, rr, a, n, live, rng):
-        """One chunk of :meth:`ray_corner_table`: receivers ``rr``, the first at position ``a``."""
+    def _hit_corners(self, org, dirs):
+        """Where rays ``org`` + t·``dirs`` (float32 directions) land: ``(hit, t, face, side,
+        element, col, wts)`` for the rays that hit — their indices (k,), distances (k,), faces,
+        the side met (1: the back), the side-0 element (−1: a point off its face), the receivers
+        at that element's corners on that side (k, 4; −1: none) and their interpolation weights
+        there (k, 4)."""
         h = self.h
-        R = h.n_receivers
         F = len(h.grid.corners)
         E0 = h.n_elements // 2
-        # One lattice, shifted at random for each receiver (randomised quasi-Monte Carlo):
-        # 31 % less noise than jittered strata at 256 rays on the Cornell box.
-        # In float32, as Embree takes them (three times faster than float64 here).
-        uv = _wrapped(_lattice(n).astype(np.float32)[None]
-                      + rng.random((len(rr), 1, 2)).astype(np.float32))
-        dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
-        org = np.repeat(self.r_origin[rr], n, axis=0)
         scene = self.leaf_scene
         if scene is None:
             prim, t, bu, bv = self.caster.intersect(org, dirs, barycentric=True)
@@ -654,6 +652,8 @@ class _Rows:
         wts = np.stack([1 - u - v, np.where(second, zero, u), np.where(second, u, v),
                         np.where(second, v, zero)], axis=1)
         col = self._side_corners[2 * face + side]                         # (k, 4)
+        single = self.face_single[face]
+        element = np.where(single, h.face_elements[face], elem)
         on = np.flatnonzero(elem >= 0)
         if len(on):
             # A hit on an element's own triangle: its corners; a quad's weights bilinear, from
@@ -665,7 +665,7 @@ class _Rows:
             uq, vq = clamped_barycentrics(u[q], v[q])
             wts[q] = bilinear_weights(np.where(second[q], uq, uq + vq),
                                       np.where(second[q], uq + vq, vq))
-        look = np.flatnonzero(~self.face_single[face] & (elem < 0))
+        look = np.flatnonzero(~single & (elem < 0))
         if len(look):
             pts = org[hit[look]] + dirs[hit[look]] * t[hit[look], None]
             lat = h.grid.hit_to_lattice(face[look], second[look], u[look], v[look], pts)
@@ -673,16 +673,55 @@ class _Rows:
             found = e0 >= 0
             col[look] = np.where(found[:, None], h.element_vertices[np.maximum(e0, 0) + side[look] * E0], -1)
             wts[look] = np.where(found[:, None], wl, 0.0)
+            element[look] = e0
+        return hit, t[hit], face, side, element, col, wts
+
+    @staticmethod
+    def _live_weights(col, wts, mine, live):
+        """``wts`` re-spread over the corners on the gathering receiver's side of the
+        discontinuity (``mine`` (k,) bool: it is open; ``live`` (R,) bool per corner): open ones
+        for an open receiver, enclosed ones for an enclosed one (so no light leaks in)."""
+        lw = wts * (live[np.maximum(col, 0)] == mine[:, None])
+        # (Four columns added: a sum over a short last axis is several times slower.)
+        total = wts[:, 0] + wts[:, 1] + wts[:, 2] + wts[:, 3]
+        live_total = lw[:, 0] + lw[:, 1] + lw[:, 2] + lw[:, 3]
+        return np.where((live_total > 0)[:, None],
+                        lw * (total / np.where(live_total > 0, live_total, 1.0))[:, None], wts)
+
+    def _off_edges(self, element, points):
+        """(k,) bool: ``points`` on side-0 ``element`` s lie inside them, not on their edges
+        (farther than :data:`_CONTACT_EDGE` × the element's size from every edge)."""
+        h = self.h
+        poly = self.element_polygon[element]                                # (k, 4, 3)
+        b = np.roll(poly, -1, axis=1)
+        tri = h.element_nverts[element] == 3
+        b[tri, 2] = poly[tri, 0]
+        d = b - poly
+        s = np.clip(np.einsum("kmj,kmj->km", points[:, None, :] - poly, d)
+                    / np.maximum(np.einsum("kmj,kmj->km", d, d), 1e-300), 0.0, 1.0)
+        gap = np.linalg.norm(points[:, None, :] - (poly + s[..., None] * d), axis=2)
+        gap[tri, 3] = np.inf
+        return gap.min(axis=1) > _CONTACT_EDGE * np.sqrt(h.element_area[element])
+
+    def _corner_table_part(self, rr, a, n, live, rng):
+        """One chunk of :meth:`ray_corner_table`: receivers ``rr``, the first at position ``a``."""
+        h = self.h
+        R = h.n_receivers
+        # One lattice, shifted at random for each receiver (randomised quasi-Monte Carlo):
+        # 31 % less noise than jittered strata at 256 rays on the Cornell box.
+        # In float32, as Embree takes them (three times faster than float64 here).
+        uv = _wrapped(_lattice(n).astype(np.float32)[None]
+                      + rng.random((len(rr), 1, 2)).astype(np.float32))
+        dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
+        org = np.repeat(self.r_origin[rr], n, axis=0)
+        hit, t, face, side, element, col, wts = self._hit_corners(org, dirs)
+        # Contact: rays that meet another surface right where they start, inside one of its
+        # elements (a block's base on the floor, whose elements have no corners along it).
+        near = np.flatnonzero((t < _CONTACT_REACH * h.diagonal) & (element >= 0))
+        inside = self._off_edges(element[near], org[hit[near]] + dirs[hit[near]] * t[near, None])
+        contact = np.bincount(hit[near[inside]] // n, minlength=len(rr)).astype(np.int32)
         if live is not None:
-            # Corners on the gathering receiver's side of the discontinuity: open ones for an
-            # open receiver, enclosed ones for an enclosed one (so no light leaks in).
-            mine = live[rr[hit // n]]
-            lw = wts * (live[np.maximum(col, 0)] == mine[:, None])
-            # (Four columns added: a sum over a short last axis is several times slower.)
-            total = wts[:, 0] + wts[:, 1] + wts[:, 2] + wts[:, 3]
-            live_total = lw[:, 0] + lw[:, 1] + lw[:, 2] + lw[:, 3]
-            wts = np.where((live_total > 0)[:, None],
-                           lw * (total / np.where(live_total > 0, live_total, 1.0))[:, None], wts)
+            wts = self._live_weights(col, wts, live[rr[hit // n]], live)
         keep = (col >= 0) & (wts > 0)
         # (row in the chunk, corner) → one integer, in row order
         flat = ((hit // n)[:, None] * R + col)[keep]
@@ -705,7 +744,77 @@ class _Rows:
         row = key // R + a
         start = np.flatnonzero(np.concatenate([[True], row[1:] != row[:-1]]))
         return (row[start].astype(np.int32), start, (key % R).astype(np.int32),
-                (sums / n).astype(np.float32))
+                (sums / n).astype(np.float32), contact)
+
+    def contact_gather(self, positions, receivers, emitters, live):
+        """The colour-free part of :func:`_contact_incident` for ``receivers`` (n,) on contact
+        lines (at ``positions`` in the clusters' representatives): each casts
+        :data:`_CONTACT_RAYS` cosine-weighted rays. A hit farther than :data:`_CONTACT_NEAR` × the
+        diagonal gathers its element's corners, as in the table; a nearer one — the floor right
+        at a block's base, which the floor's corners a few centimetres away do not show — gets
+        the light of the point it hits: the emitters' direct light there (analytic form
+        factors, :data:`_CONTACT_LIGHT_SAMPLES` shadow rays each) and a gather of
+        :data:`_CONTACT_SECONDARY` rays from it.
+
+        Returns a dict of arrays: ``positions`` (n,); ``far`` (row, col, val): receiver row,
+        corner, weight; ``near_row`` (m,), ``near_col`` / ``near_wts`` (m, 4): the near hits'
+        corners and weights (for their albedo and the interpolated parts of their light);
+        ``near_direct`` (m, p): the unit form factor × visibility to each of ``emitters``;
+        ``second`` (row, col, val): the near hits' own gathers.
+        """
+        h = self.h
+        R = h.n_receivers
+        n = _CONTACT_RAYS
+        rng = np.random.default_rng(self.settings.seed + 29)
+        uv = _wrapped(_lattice(n).astype(np.float32)[None]
+                      + rng.random((len(receivers), 1, 2)).astype(np.float32))
+        dirs = _cosine_directions(uv, self.r_normal[receivers]).reshape(-1, 3)
+        org = np.repeat(self.r_origin[receivers], n, axis=0)
+        hit, t, face, side, element, col, wts = self._hit_corners(org, dirs)
+        wts = self._live_weights(col, wts, live[receivers[hit // n]], live)
+        emits = h.receiver_emission.max(axis=1) > 0
+        # The emitters' own faces are lit by nothing that matters here: the table's way.
+        near = (t < _CONTACT_NEAR * h.diagonal) & (element >= 0) & ~emits[np.maximum(col[:, 0], 0)]
+        fa = ~near & (col >= 0).any(axis=1)
+        keep = (col >= 0) & (wts > 0) & fa[:, None]
+        key, sums = _sum_by_key(((hit // n)[:, None] * R + col)[keep], wts[keep])
+        far = ((key // R).astype(np.int64), (key % R).astype(np.int64), sums / n)
+        j = np.flatnonzero(near)
+        pts = org[hit[j]] + dirs[hit[j]] * t[j, None]
+        normal = h.grid.normal[face[j]] * np.where(side[j] == 1, -1.0, 1.0)[:, None]
+        origin = pts + normal * self.offset
+        m = len(j)
+        # The emitters' direct light at the near hits, per unit emission (colour-free).
+        k = _CONTACT_LIGHT_SAMPLES
+        direct = np.zeros((m, len(emitters)))
+        for i, pch in enumerate(emitters):
+            poly = np.broadcast_to(h.patch_polygon[pch], (m,) + h.patch_polygon[pch].shape)
+            ff = point_polygon_form_factor(pts, normal, poly)
+            # (Only in front of the emitting side: a panel emitting both ways is two patches.)
+            front = (pts - h.patch_polygon[pch].mean(axis=0)) @ h.patch_normal[pch] > 0
+            lit = np.flatnonzero((ff > 0) & front)
+            if not len(lit):
+                continue
+            suv = _wrapped(stratified_unit_square(k, rng)[None] + rng.random((len(lit), 1, 2)))
+            tgt = sample_polygons(h.patch_polygon[[pch] * len(lit)],
+                                  h.patch_is_quad[[pch] * len(lit)], suv).reshape(-1, 3)
+            o = np.repeat(origin[lit], k, axis=0)
+            seen = self.caster.visible(o, self._pull_back(o, tgt)).reshape(-1, k).mean(axis=1)
+            direct[lit, i] = ff[lit] * seen
+        # Their own gathers.
+        n2 = _CONTACT_SECONDARY
+        uv2 = _wrapped(_lattice(n2).astype(np.float32)[None]
+                       + rng.random((m, 1, 2)).astype(np.float32))
+        d2 = _cosine_directions(uv2, normal.astype(np.float32)).reshape(-1, 3)
+        hit2, _, _, _, _, col2, wts2 = self._hit_corners(np.repeat(origin, n2, axis=0), d2)
+        wts2 = self._live_weights(col2, wts2, np.ones(len(hit2), bool), live)
+        keep2 = (col2 >= 0) & (wts2 > 0)
+        key2, sums2 = _sum_by_key(((hit2 // n2)[:, None] * R + col2)[keep2], wts2[keep2])
+        second = ((key2 // R).astype(np.int64), (key2 % R).astype(np.int64), sums2 / n2)
+        return {"positions": np.asarray(positions, np.int64), "far": far,
+                "near_row": (hit[j] // n).astype(np.int64), "near_col": col[j],
+                "near_wts": wts[j], "near_direct": direct, "emitters": np.asarray(emitters),
+                "second": second}
 
     def _mc_table(self, receivers):
         """:meth:`ray_table` with ``16 × visibility_samples`` rays per receiver, as (receiver,
@@ -1705,6 +1814,25 @@ ANALYTIC_EMITTERS = 1024
 _GATHER_RAYS_PER_SAMPLE = 16
 #: Rays per receiver cluster that tell enclosed receivers (no ray reaches a front) from open ones.
 _OPENNESS_RAYS = 16
+#: Contact lines (a block standing on the floor): a receiver whose gather rays meet another
+#: surface within this share of the diagonal of where they start, inside one of its elements, …
+_CONTACT_REACH = 1e-3
+#: … (farther than this share of the element's size from its edges; on an edge, as where two
+#: walls meet, the neighbour's corners lie along the line and show it) …
+_CONTACT_EDGE = 0.05
+#: … for more than this share of its rays, is re-gathered by :func:`_contact_incident`:
+_CONTACT_SHARE = 0.05
+#: with this many rays; those that hit within this share of the diagonal …
+_CONTACT_RAYS = 128
+_CONTACT_NEAR = 0.05
+#: … take the light of the point they hit (this many shadow rays to each emitting patch, this
+#: many gather rays of its own), …
+_CONTACT_LIGHT_SAMPLES = 8
+_CONTACT_SECONDARY = 32
+#: … when no more patches than this emit (else the contact lines keep the table's answer).
+_CONTACT_EMITTERS = 32
+#: At most about this many rays for the contact lines (past it, the receivers most in contact).
+_CONTACT_MAX_RAYS = 1 << 23
 
 
 def _table_incident(table, Le, R, pool=None):
@@ -1749,6 +1877,38 @@ def receiver_clusters(h):
     return order[start], cluster
 
 
+def _contact_incident(h, data, Lr, D, reflected):
+    """(n, 3) what the contact receivers of :meth:`_Rows.contact_gather` ``data`` gather of the
+    reflected light ``Lr`` (R, 3) (the table's part of their incident light, before the bright
+    surfaces' analytic rows add theirs): far hits the corners' ``Lr − D`` (``D``: the bright
+    surfaces' first bounce, which their rows carry); near hits the light of the point they hit —
+    its albedo × (the emitters' direct light there + its own gather of ``Lr``) + the Blender
+    lights' reflected light ``reflected`` (R, 3) interpolated there, less ``D`` there."""
+    n = len(data["positions"])
+    out = np.zeros((n, 3))
+    row, col, val = data["far"]
+    G = Lr - D
+    for c in range(3):
+        out[:, c] = np.bincount(row, val * G[col, c], minlength=n)
+    ncol, nw = data["near_col"], data["near_wts"]
+    m = len(ncol)
+    if m:
+        cc = np.maximum(ncol, 0)
+        w = np.where(ncol >= 0, nw, 0.0)[:, :, None]
+
+        def at(values):
+            return (w * values[cc]).sum(axis=1)
+
+        srow, scol, sval = data["second"]
+        own = np.stack([np.bincount(srow, sval * Lr[scol, c], minlength=m) for c in range(3)],
+                       axis=1)
+        direct = data["near_direct"] @ h.patch_emission[data["emitters"]]
+        light = at(h.receiver_rho) * (direct + own) + at(reflected) - at(D)
+        for c in range(3):
+            out[:, c] += np.bincount(data["near_row"], light[:, c], minlength=n) / _CONTACT_RAYS
+    return out
+
+
 def _ray_gathering(ctx, settings):
     """Ray gathering for large scenes: cost and memory linear in the receivers.
 
@@ -1764,6 +1924,10 @@ def _ray_gathering(ctx, settings):
        excluded: step 1 carried it), each answer extrapolated to the series' limit
        (:func:`_extrapolated`), until the residual (the unshot power) or the extrapolated
        answer's change in a sweep falls below ``settings.unshot_threshold``.
+    4. Receivers on contact lines — whose rays meet another surface where they start, inside
+       one of its elements (a block's base on the floor) — re-gather the answer: their near hits
+       take the light of the very point they hit (:func:`_contact_incident`), not the
+       interpolation of corners centimetres away.
     """
     h, rows, R, ev, w = ctx.h, ctx.rows, ctx.R, ctx.ev, ctx.w
     twin, valid = ctx.twin, ctx.valid
@@ -1816,8 +1980,25 @@ def _ray_gathering(ctx, settings):
         parts = yield from in_background(rows.ray_corner_table, rep[gatherers], n_rays,
                                          live, fraction=0.2, message="casting gather rays")
         saved["table"] = [(gatherers[row].astype(np.int32), start, col, val)
-                          for row, start, col, val in parts]
+                          for row, start, col, val, _ in parts]
+        contact = np.zeros(len(rep), np.int64)
+        contact[gatherers] = np.concatenate([p[4] for p in parts])
         del parts
+        # Receivers on a contact line (a block's base): re-gathered exactly where they touch.
+        touching = gatherers[(contact[gatherers] > _CONTACT_SHARE * n_rays)
+                             & live[rep[gatherers]]]
+        # Within a ray budget (half the rays near, each with its shadow and gather rays): the
+        # receivers most in contact first.
+        per = _CONTACT_RAYS * (1 + (_CONTACT_LIGHT_SAMPLES * len(emitters) + _CONTACT_SECONDARY) / 2)
+        if len(touching) * per > _CONTACT_MAX_RAYS:
+            most = np.argsort(-contact[touching], kind="stable")[:int(_CONTACT_MAX_RAYS // per)]
+            touching = np.sort(touching[most])
+        saved["contact"] = None
+        if len(touching) and not ctx.translucent and not table_emission.any() \
+                and len(emitters) <= _CONTACT_EMITTERS:
+            saved["contact"] = yield from in_background(
+                rows.contact_gather, touching, rep[touching], emitters, live, fraction=0.45,
+                message="contact lines")
         yield Step(0.5, f"{sum(len(p[3]) for p in saved['table']) / 1e6:.1f} M form factors from "
                    f"{len(gatherers) * n_rays / 1e6:.0f} M rays",
                    preview=lambda: np.maximum(ctx.L0, 0.0))
@@ -1917,6 +2098,18 @@ def _ray_gathering(ctx, settings):
         final, amb_power = L + res, ctx.rw[gathers] @ res[gathers]
     else:
         amb_power = np.zeros(3)
+    contact = saved.get("contact")
+    if contact is not None:
+        # The contact lines' receivers re-gather the answer where their rays touch other
+        # surfaces (shown values only: the books above stay the table's).
+        mine = np.full(len(rep), -1)
+        mine[contact["positions"]] = np.arange(len(contact["positions"]))
+        members = np.flatnonzero(mine[cluster] >= 0)
+        KLc = KL.copy()
+        KLc[members] = _contact_incident(h, contact, final - emission, D,
+                                         ctx.reflected)[mine[cluster[members]]] + inc_s[members]
+        final = final.copy()
+        final[members] = (emission + B + _scatter(h, KLc, twin))[members]
     return ctx.finish(final, gathers, amb_power, ctx.rw @ res, unshot_abs,
                       absorbed, escaped, settings, shot=shot, solver="RAY_GATHER",
                       shots=len(emitters), steps=sweeps)

@@ -64,3 +64,43 @@ def test_cornell_direct_light_matches_cycles_in_the_penumbrae(fresh_blend):
     err = relative_rmse(ours, ref)
     print(f"Cornell direct light: luminance relative RMSE {err:.4f}; {report.summary()}")
     assert err <= 0.015
+
+
+def test_cornell_block_bases_match_cycles_with_the_contact_gather(fresh_blend, monkeypatch):
+    # Where the blocks stand on the floor the floor has no corners: the table's interpolation
+    # shows a block's lowest corners the floor's light a few centimetres away (lit, or in the
+    # block's shadow), not the light right at the base. The contact gather re-gathers those
+    # corners with the light of the points their rays hit. Against Cycles at 256 spp on the
+    # blocks' corners at the floor (measured: 11 % without, 3.3 % with, against 512 spp × 2).
+    import radiosity_baker
+    from radiosity_baker.core import solver
+    from radiosity_baker.operators import demo
+
+    objects = demo.cornell_scene(resolution=8)
+    blocks = [o for o in objects if o.name in ("ShortBlock", "TallBlock")]
+    ref = cycles_oracle.bake_corner_radiance(blocks, samples=256)
+
+    def base_error():
+        values = {o.name: corner_radiance(o) for o in blocks}
+        errs = []
+        a, b = [], []
+        for o in blocks:
+            z = np.array([(o.matrix_world @ o.data.vertices[loop.vertex_index].co).z
+                          for loop in o.data.loops])
+            a.append(values[o.name][z < 1e-3])
+            b.append(ref[o.name][z < 1e-3])
+        a, b = np.concatenate(a), np.concatenate(b)
+        assert len(a) == 56
+        return relative_rmse(a, b)
+
+    report = radiosity_baker.bake(solver="RAY_GATHER", side_output="FRONT")
+    with_contact = base_error()
+    radiosity_baker.clear()                          # a bake again, not a relight of that one
+    monkeypatch.setattr(solver, "_CONTACT_SHARE", 2.0)    # no receiver is on a contact line
+    plain = radiosity_baker.bake(solver="RAY_GATHER", side_output="FRONT")
+    without = base_error()
+    print(f"block bases: {with_contact:.4f} with the contact gather, {without:.4f} without; "
+          f"rays {report.rays} against {plain.rays}")
+    assert report.rays > plain.rays
+    assert with_contact <= 0.06
+    assert with_contact <= 0.5 * without
