@@ -703,6 +703,56 @@ class _Rows:
         gap[tri, 3] = np.inf
         return gap.min(axis=1) > _CONTACT_EDGE * np.sqrt(h.element_area[element])
 
+    def _contact_count(self, org, dirs, hit, t, element, n, k):
+        """(k,) int32: of each receiver's ``n`` rays (rays ``org`` + t·``dirs``, hits as
+        :meth:`_hit_corners` gives them), those that meet another surface right where they
+        start, inside one of its elements — a block's base on the floor, whose elements have no
+        corners along it."""
+        near = np.flatnonzero((t < _CONTACT_REACH * self.h.diagonal) & (element >= 0))
+        inside = self._off_edges(element[near], org[hit[near]] + dirs[hit[near]] * t[near, None])
+        return np.bincount(hit[near[inside]] // n, minlength=k).astype(np.int32)
+
+    def contact_probe(self, receivers, rays, seed_salt=31):
+        """(len(receivers),) int32 :meth:`_contact_count` of ``rays`` cosine-weighted rays from
+        each receiver (for the solvers that cast no gather rays of their own)."""
+        n = int(rays)
+        rng = np.random.default_rng(self.settings.seed + seed_salt)
+        out = np.zeros(len(receivers), np.int32)
+        chunk = max(1, (1 << 20) // n)
+        for a in range(0, len(receivers), chunk):
+            rr = receivers[a:a + chunk]
+            uv = _wrapped(_lattice(n).astype(np.float32)[None]
+                          + rng.random((len(rr), 1, 2)).astype(np.float32))
+            dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
+            org = np.repeat(self.r_origin[rr], n, axis=0)
+            hit, t, _, _, element, _, _ = self._hit_corners(org, dirs)
+            out[a:a + len(rr)] = self._contact_count(org, dirs, hit, t, element, n, len(rr))
+        return out
+
+    def _emitter_direct(self, pts, normal, emitters, rng):
+        """(k, p): the direct light of each of ``emitters`` at points ``pts`` (k, 3) facing
+        ``normal``, per unit emission — analytic form factor × the share of
+        :data:`_CONTACT_LIGHT_SAMPLES` shadow rays that reach the patch."""
+        h = self.h
+        k = _CONTACT_LIGHT_SAMPLES
+        origin = pts + normal * self.offset
+        out = np.zeros((len(pts), len(emitters)))
+        for i, pch in enumerate(emitters):
+            poly = np.broadcast_to(h.patch_polygon[pch], (len(pts),) + h.patch_polygon[pch].shape)
+            ff = point_polygon_form_factor(pts, normal, poly)
+            # (Only in front of the emitting side: a panel emitting both ways is two patches.)
+            front = (pts - h.patch_polygon[pch].mean(axis=0)) @ h.patch_normal[pch] > 0
+            lit = np.flatnonzero((ff > 0) & front)
+            if not len(lit):
+                continue
+            suv = _wrapped(stratified_unit_square(k, rng)[None] + rng.random((len(lit), 1, 2)))
+            tgt = sample_polygons(h.patch_polygon[[pch] * len(lit)],
+                                  h.patch_is_quad[[pch] * len(lit)], suv).reshape(-1, 3)
+            o = np.repeat(origin[lit], k, axis=0)
+            seen = self.caster.visible(o, self._pull_back(o, tgt)).reshape(-1, k).mean(axis=1)
+            out[lit, i] = ff[lit] * seen
+        return out
+
     def _corner_table_part(self, rr, a, n, live, rng):
         """One chunk of :meth:`ray_corner_table`: receivers ``rr``, the first at position ``a``."""
         h = self.h
@@ -715,11 +765,7 @@ class _Rows:
         dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
         org = np.repeat(self.r_origin[rr], n, axis=0)
         hit, t, face, side, element, col, wts = self._hit_corners(org, dirs)
-        # Contact: rays that meet another surface right where they start, inside one of its
-        # elements (a block's base on the floor, whose elements have no corners along it).
-        near = np.flatnonzero((t < _CONTACT_REACH * h.diagonal) & (element >= 0))
-        inside = self._off_edges(element[near], org[hit[near]] + dirs[hit[near]] * t[near, None])
-        contact = np.bincount(hit[near[inside]] // n, minlength=len(rr)).astype(np.int32)
+        contact = self._contact_count(org, dirs, hit, t, element, n, len(rr))
         if live is not None:
             wts = self._live_weights(col, wts, live[rr[hit // n]], live)
         keep = (col >= 0) & (wts > 0)
@@ -746,7 +792,7 @@ class _Rows:
         return (row[start].astype(np.int32), start, (key % R).astype(np.int32),
                 (sums / n).astype(np.float32), contact)
 
-    def contact_gather(self, positions, receivers, emitters, live):
+    def contact_gather(self, positions, receivers, emitters, live, own_direct=False):
         """The colour-free part of :func:`_contact_incident` for ``receivers`` (n,) on contact
         lines (at ``positions`` in the clusters' representatives): each casts
         :data:`_CONTACT_RAYS` cosine-weighted rays. A hit farther than :data:`_CONTACT_NEAR` × the
@@ -760,7 +806,9 @@ class _Rows:
         corner, weight; ``near_row`` (m,), ``near_col`` / ``near_wts`` (m, 4): the near hits'
         corners and weights (for their albedo and the interpolated parts of their light);
         ``near_direct`` (m, p): the unit form factor × visibility to each of ``emitters``;
-        ``second`` (row, col, val): the near hits' own gathers.
+        ``second`` (row, col, val): the near hits' own gathers; ``own_direct`` (n, p) or None:
+        with ``own_direct``, the emitters' direct light at the receivers themselves (per unit
+        emission, as for the near hits: the progressive solver's answer does not keep it apart).
         """
         h = self.h
         R = h.n_receivers
@@ -785,22 +833,7 @@ class _Rows:
         origin = pts + normal * self.offset
         m = len(j)
         # The emitters' direct light at the near hits, per unit emission (colour-free).
-        k = _CONTACT_LIGHT_SAMPLES
-        direct = np.zeros((m, len(emitters)))
-        for i, pch in enumerate(emitters):
-            poly = np.broadcast_to(h.patch_polygon[pch], (m,) + h.patch_polygon[pch].shape)
-            ff = point_polygon_form_factor(pts, normal, poly)
-            # (Only in front of the emitting side: a panel emitting both ways is two patches.)
-            front = (pts - h.patch_polygon[pch].mean(axis=0)) @ h.patch_normal[pch] > 0
-            lit = np.flatnonzero((ff > 0) & front)
-            if not len(lit):
-                continue
-            suv = _wrapped(stratified_unit_square(k, rng)[None] + rng.random((len(lit), 1, 2)))
-            tgt = sample_polygons(h.patch_polygon[[pch] * len(lit)],
-                                  h.patch_is_quad[[pch] * len(lit)], suv).reshape(-1, 3)
-            o = np.repeat(origin[lit], k, axis=0)
-            seen = self.caster.visible(o, self._pull_back(o, tgt)).reshape(-1, k).mean(axis=1)
-            direct[lit, i] = ff[lit] * seen
+        direct = self._emitter_direct(pts, normal, emitters, rng)
         # Their own gathers.
         n2 = _CONTACT_SECONDARY
         uv2 = _wrapped(_lattice(n2).astype(np.float32)[None]
@@ -811,7 +844,11 @@ class _Rows:
         keep2 = (col2 >= 0) & (wts2 > 0)
         key2, sums2 = _sum_by_key(((hit2 // n2)[:, None] * R + col2)[keep2], wts2[keep2])
         second = ((key2 // R).astype(np.int64), (key2 % R).astype(np.int64), sums2 / n2)
-        return {"positions": np.asarray(positions, np.int64), "far": far,
+        own = None
+        if own_direct:
+            own = self._emitter_direct(self.r_point[receivers], self.r_normal[receivers],
+                                       emitters, rng)
+        return {"positions": np.asarray(positions, np.int64), "far": far, "own_direct": own,
                 "near_row": (hit[j] // n).astype(np.int64), "near_col": col[j],
                 "near_wts": wts[j], "near_direct": direct, "emitters": np.asarray(emitters),
                 "second": second}
@@ -1604,11 +1641,13 @@ def _progressive(ctx, settings, tol):
 
     t_start = time.perf_counter()
     frac, message = 0.0, "shooting"
+    limited = False                                   # stopped at the shot or time limit
     while total0 > 0:
         left = float(size.sum())
         if left <= settings.unshot_threshold * (total0 - escaped):
             break
         if shots >= settings.max_shots or time.perf_counter() - t_start > settings.max_seconds:
+            limited = True
             break
         extra_all = np.zeros((h.n_patches, 3))
         if settings.overshoot:
@@ -1682,6 +1721,8 @@ def _progressive(ctx, settings, tol):
         message = f"shot {shots} patches, unshot {min(now / kept, 1.0):.2%}" + _eta(t_start, frac)
         yield Step(frac, message, unshot_fraction=now / kept, preview=preview)
     unshot_abs = np.einsum("e,ek,ekc->c", h.element_area, w, np.abs(corner_unshot))
+    if not limited:
+        L = yield from _contact_lines(ctx, L)
     return ctx.finish(L, gathered, power[receives].sum(axis=0), power.sum(axis=0), unshot_abs,
                       absorbed, escaped, settings, shot=shot_total, solver="PROGRESSIVE", shots=shots,
                       steps=steps)
@@ -1753,6 +1794,7 @@ def _gathering(ctx, settings, jacobi):
     block = 256
     rho, tau = h.receiver_rho, h.receiver_tau
     max_sweeps = max(1, settings.max_shots // max(h.n_patches, 1))
+    limited = False                       # stopped at the sweep or time limit
     sweeps = 0
     t_solve = time.perf_counter()
 
@@ -1770,6 +1812,7 @@ def _gathering(ctx, settings, jacobi):
         if ctx.emitted <= 0 or left <= settings.unshot_threshold * kept:
             break
         if sweeps >= max_sweeps or time.perf_counter() - t_start > settings.max_seconds:
+            limited = True
             break
         if jacobi:
             L = L + res
@@ -1802,6 +1845,8 @@ def _gathering(ctx, settings, jacobi):
     lum_e = h.element_area * np.einsum("ek,ek->e", w, (L @ LUMINANCE)[ev])
     shot = np.bincount(h.element_patch, lum_e, minlength=h.n_patches)
     L = L + res
+    if not limited:
+        L = yield from _contact_lines(ctx, L)
     return ctx.finish(L, gathers, ctx.rw[gathers] @ res[gathers], ctx.rw @ res, unshot_abs,
                       absorbed, escaped, settings, shot=shot,
                       solver="JACOBI" if jacobi else "GAUSS_SEIDEL", shots=0, steps=sweeps)
@@ -1833,6 +1878,8 @@ _CONTACT_SECONDARY = 32
 _CONTACT_EMITTERS = 32
 #: At most about this many rays for the contact lines (past it, the receivers most in contact).
 _CONTACT_MAX_RAYS = 1 << 23
+#: Probe rays per receiver that find the contact lines where no gather rays were cast.
+_CONTACT_PROBE_RAYS = 32
 
 
 def _table_incident(table, Le, R, pool=None):
@@ -1907,6 +1954,63 @@ def _contact_incident(h, data, Lr, D, reflected):
         for c in range(3):
             out[:, c] += np.bincount(data["near_row"], light[:, c], minlength=n) / _CONTACT_RAYS
     return out
+
+
+def _contact_lines(ctx, L):
+    """Steps → ``L`` (R, 3) with the receivers on contact lines re-gathered, for the solvers
+    that cast no gather rays (see :func:`_contact_incident`; their own direct light from the
+    emitters computed again at them, the Blender lights' kept). Colour-free data cached for a
+    relight; nothing to do where something is translucent or more than
+    :data:`_CONTACT_EMITTERS` patches emit."""
+    h, rows = ctx.h, ctx.rows
+    emitters = np.flatnonzero(h.patch_emission.max(axis=1) > 0)
+    if ctx.translucent or len(emitters) > _CONTACT_EMITTERS:
+        return L
+    if rows.clear is not None and (rows.face_plane >= 0).all() and \
+            (rows.clear | np.eye(len(rows.clear), dtype=bool)).all():
+        return L                # nothing stands between any two planes: nothing stands on one
+    saved = rows.saved.setdefault("contact", {})
+    if "data" not in saved:
+        rep, cluster = receiver_clusters(h)
+        openness, hits, _ = yield from in_background(rows.ray_openness, rep, _OPENNESS_RAYS,
+                                                     fraction=0.95, message="contact lines")
+        live = (openness > 0.5)[cluster]
+        probed = np.flatnonzero(hits > 0)
+        count = yield from in_background(rows.contact_probe, rep[probed], _CONTACT_PROBE_RAYS,
+                                         fraction=0.95, message="contact lines")
+        touching = probed[(count > _CONTACT_SHARE * _CONTACT_PROBE_RAYS) & live[rep[probed]]]
+        touching = _within_contact_budget(touching, count[np.searchsorted(probed, touching)],
+                                          len(emitters))
+        data = None
+        if len(touching):
+            data = yield from in_background(rows.contact_gather, touching, rep[touching],
+                                            emitters, live, True, fraction=0.95,
+                                            message="contact lines")
+        saved["data"] = (cluster, len(rep), data)
+    cluster, n_rep, data = saved["data"]
+    if data is None:
+        return L
+    mine = np.full(n_rep, -1)
+    mine[data["positions"]] = np.arange(len(data["positions"]))
+    members = np.flatnonzero(mine[cluster] >= 0)
+    emission = h.receiver_emission
+    inc = _contact_incident(h, data, L - emission, np.zeros_like(L), ctx.reflected)
+    inc = inc + data["own_direct"] @ h.patch_emission[emitters]
+    L = L.copy()
+    L[members] = (emission + ctx.reflected)[members] + \
+        h.receiver_rho[members] * inc[mine[cluster[members]]]
+    return L
+
+
+def _within_contact_budget(touching, count, n_emitters):
+    """``touching`` (sorted) cut to about :data:`_CONTACT_MAX_RAYS` rays of the contact
+    gather (half its rays near, each with its shadow and gather rays), those with the most
+    contact rays ``count`` first."""
+    per = _CONTACT_RAYS * (1 + (_CONTACT_LIGHT_SAMPLES * n_emitters + _CONTACT_SECONDARY) / 2)
+    if len(touching) * per <= _CONTACT_MAX_RAYS:
+        return touching
+    most = np.argsort(-np.asarray(count), kind="stable")[:int(_CONTACT_MAX_RAYS // per)]
+    return np.sort(touching[most])
 
 
 def _ray_gathering(ctx, settings):
@@ -1987,12 +2091,7 @@ def _ray_gathering(ctx, settings):
         # Receivers on a contact line (a block's base): re-gathered exactly where they touch.
         touching = gatherers[(contact[gatherers] > _CONTACT_SHARE * n_rays)
                              & live[rep[gatherers]]]
-        # Within a ray budget (half the rays near, each with its shadow and gather rays): the
-        # receivers most in contact first.
-        per = _CONTACT_RAYS * (1 + (_CONTACT_LIGHT_SAMPLES * len(emitters) + _CONTACT_SECONDARY) / 2)
-        if len(touching) * per > _CONTACT_MAX_RAYS:
-            most = np.argsort(-contact[touching], kind="stable")[:int(_CONTACT_MAX_RAYS // per)]
-            touching = np.sort(touching[most])
+        touching = _within_contact_budget(touching, contact[touching], len(emitters))
         saved["contact"] = None
         if len(touching) and not ctx.translucent and not table_emission.any() \
                 and len(emitters) <= _CONTACT_EMITTERS:
@@ -2057,6 +2156,7 @@ def _ray_gathering(ctx, settings):
     # A sweep counts as every patch shot once, as for the full-matrix solvers, but as at most
     # 1000 shots (a large scene's sweep costs its table's entries, not its patches' rows).
     max_sweeps = max(1, settings.max_shots // max(min(h.n_patches, 1000), 1))
+    limited = False                       # stopped at the sweep or time limit
     sweeps = 0
     power = ctx.rw @ res                  # (3,) the residual's power, signed
     final = previous = None
@@ -2078,6 +2178,7 @@ def _ray_gathering(ctx, settings):
                 unshot_abs, left = change, float(change @ LUMINANCE)
                 break
         if sweeps >= max_sweeps or time.perf_counter() - t_start > settings.max_seconds:
+            limited = True
             break
         Lr = Lr + res
         sweeps += 1
@@ -2099,7 +2200,7 @@ def _ray_gathering(ctx, settings):
     else:
         amb_power = np.zeros(3)
     contact = saved.get("contact")
-    if contact is not None:
+    if contact is not None and not limited:
         # The contact lines' receivers re-gather the answer where their rays touch other
         # surfaces (shown values only: the books above stay the table's).
         mine = np.full(len(rep), -1)

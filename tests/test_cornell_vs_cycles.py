@@ -66,14 +66,17 @@ def test_cornell_direct_light_matches_cycles_in_the_penumbrae(fresh_blend):
     assert err <= 0.015
 
 
-def test_cornell_block_bases_match_cycles_with_the_contact_gather(fresh_blend, monkeypatch):
-    # Where the blocks stand on the floor the floor has no corners: the table's interpolation
-    # shows a block's lowest corners the floor's light a few centimetres away (lit, or in the
-    # block's shadow), not the light right at the base. The contact gather re-gathers those
-    # corners with the light of the points their rays hit. Against Cycles at 256 spp on the
-    # blocks' corners at the floor (measured: 11 % without, 3.3 % with, against 512 spp × 2).
+@pytest.mark.parametrize("solver", ["RAY_GATHER", "PROGRESSIVE"])
+def test_cornell_block_bases_match_cycles_with_the_contact_gather(fresh_blend, monkeypatch,
+                                                                  solver):
+    # Where the blocks stand on the floor the floor has no corners: interpolation shows a
+    # block's lowest corners the floor's light a few centimetres away (lit, or in the block's
+    # shadow), not the light right at the base. The contact gather re-gathers those corners
+    # with the light of the points their rays hit. Against Cycles at 256 spp on the blocks'
+    # corners at the floor (ray gathering measured 11 % without, 3.3 % with, against
+    # 512 spp × 2).
     import radiosity_baker
-    from radiosity_baker.core import solver
+    from radiosity_baker.core import solver as engine
     from radiosity_baker.operators import demo
 
     objects = demo.cornell_scene(resolution=8)
@@ -82,7 +85,6 @@ def test_cornell_block_bases_match_cycles_with_the_contact_gather(fresh_blend, m
 
     def base_error():
         values = {o.name: corner_radiance(o) for o in blocks}
-        errs = []
         a, b = [], []
         for o in blocks:
             z = np.array([(o.matrix_world @ o.data.vertices[loop.vertex_index].co).z
@@ -93,14 +95,14 @@ def test_cornell_block_bases_match_cycles_with_the_contact_gather(fresh_blend, m
         assert len(a) == 56
         return relative_rmse(a, b)
 
-    report = radiosity_baker.bake(solver="RAY_GATHER", side_output="FRONT")
+    report = radiosity_baker.bake(solver=solver, side_output="FRONT")
     with_contact = base_error()
     radiosity_baker.clear()                          # a bake again, not a relight of that one
-    monkeypatch.setattr(solver, "_CONTACT_SHARE", 2.0)    # no receiver is on a contact line
-    plain = radiosity_baker.bake(solver="RAY_GATHER", side_output="FRONT")
+    monkeypatch.setattr(engine, "_CONTACT_SHARE", 2.0)    # no receiver is on a contact line
+    plain = radiosity_baker.bake(solver=solver, side_output="FRONT")
     without = base_error()
-    print(f"block bases: {with_contact:.4f} with the contact gather, {without:.4f} without; "
-          f"rays {report.rays} against {plain.rays}")
+    print(f"{solver} block bases: {with_contact:.4f} with the contact gather, {without:.4f} "
+          f"without; rays {report.rays} against {plain.rays}")
     assert report.rays > plain.rays
     assert with_contact <= 0.06
     assert with_contact <= 0.5 * without
