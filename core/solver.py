@@ -1868,7 +1868,7 @@ _CONTACT_EDGE = 0.05
 #: … for more than this share of its rays, is re-gathered by :func:`_contact_incident`:
 _CONTACT_SHARE = 0.05
 #: with this many rays; those that hit within this share of the diagonal …
-_CONTACT_RAYS = 128
+_CONTACT_RAYS = 32
 _CONTACT_NEAR = 0.05
 #: … take the light of the point they hit (this many shadow rays to each emitting patch, this
 #: many gather rays of its own), …

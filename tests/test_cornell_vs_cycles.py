@@ -73,7 +73,7 @@ def test_cornell_block_bases_match_cycles_with_the_contact_gather(fresh_blend, m
     # block's lowest corners the floor's light a few centimetres away (lit, or in the block's
     # shadow), not the light right at the base. The contact gather re-gathers those corners
     # with the light of the points their rays hit. Against Cycles at 256 spp on the blocks'
-    # corners at the floor (ray gathering measured 11 % without, 3.3 % with, against
+    # corners at the floor (ray gathering measured 11 % without, 3.7 % with, against
     # 512 spp × 2).
     import radiosity_baker
     from radiosity_baker.core import solver as engine
