@@ -712,23 +712,6 @@ class _Rows:
         inside = self._off_edges(element[near], org[hit[near]] + dirs[hit[near]] * t[near, None])
         return np.bincount(hit[near[inside]] // n, minlength=k).astype(np.int32)
 
-    def contact_probe(self, receivers, rays, seed_salt=31):
-        """(len(receivers),) int32 :meth:`_contact_count` of ``rays`` cosine-weighted rays from
-        each receiver (for the solvers that cast no gather rays of their own)."""
-        n = int(rays)
-        rng = np.random.default_rng(self.settings.seed + seed_salt)
-        out = np.zeros(len(receivers), np.int32)
-        chunk = max(1, (1 << 20) // n)
-        for a in range(0, len(receivers), chunk):
-            rr = receivers[a:a + chunk]
-            uv = _wrapped(_lattice(n).astype(np.float32)[None]
-                          + rng.random((len(rr), 1, 2)).astype(np.float32))
-            dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
-            org = np.repeat(self.r_origin[rr], n, axis=0)
-            hit, t, _, _, element, _, _ = self._hit_corners(org, dirs)
-            out[a:a + len(rr)] = self._contact_count(org, dirs, hit, t, element, n, len(rr))
-        return out
-
     def _emitter_direct(self, pts, normal, emitters, rng):
         """(k, p): the direct light of each of ``emitters`` at points ``pts`` (k, 3) facing
         ``normal``, per unit emission — analytic form factor × the share of
@@ -792,26 +775,21 @@ class _Rows:
         return (row[start].astype(np.int32), start, (key % R).astype(np.int32),
                 (sums / n).astype(np.float32), contact)
 
-    def contact_gather(self, positions, receivers, emitters, live, own_direct=False):
-        """The colour-free part of :func:`_contact_incident` for ``receivers`` (n,) on contact
+    def contact_gather(self, positions, receivers, emitters, live):
+        """The colour-free part of :func:`_contact_correction` for ``receivers`` (n,) on contact
         lines (at ``positions`` in the clusters' representatives): each casts
-        :data:`_CONTACT_RAYS` cosine-weighted rays. A hit farther than :data:`_CONTACT_NEAR` × the
-        diagonal gathers its element's corners, as in the table; a nearer one — the floor right
-        at a block's base, which the floor's corners a few centimetres away do not show — gets
-        the light of the point it hits: the emitters' direct light there (analytic form
-        factors, :data:`_CONTACT_LIGHT_SAMPLES` shadow rays each) and a gather of
-        :data:`_CONTACT_SECONDARY` rays from it.
+        :data:`_CONTACT_RAYS` cosine-weighted rays, and those that hit within
+        :data:`_CONTACT_NEAR` × the diagonal — the floor right at a block's base, whose light the
+        floor's corners a few centimetres away do not show — are kept with the emitters' direct
+        light at the point they hit and at the corners of the element they hit (analytic form
+        factors, :data:`_CONTACT_LIGHT_SAMPLES` shadow rays to each emitting patch).
 
-        Returns a dict of arrays: ``positions`` (n,); ``far`` (row, col, val): receiver row,
-        corner, weight; ``near_row`` (m,), ``near_col`` / ``near_wts`` (m, 4): the near hits'
-        corners and weights (for their albedo and the interpolated parts of their light);
-        ``near_direct`` (m, p): the unit form factor × visibility to each of ``emitters``;
-        ``second`` (row, col, val): the near hits' own gathers; ``own_direct`` (n, p) or None:
-        with ``own_direct``, the emitters' direct light at the receivers themselves (per unit
-        emission, as for the near hits: the progressive solver's answer does not keep it apart).
+        Returns a dict of arrays: ``positions`` (n,); ``near_row`` (m,): the receiver of each
+        near hit; ``near_col`` / ``near_wts`` (m, 4): the corners and weights of the element it
+        lands in; ``near_direct`` (m, p): the direct light of each of ``emitters`` there, per
+        unit emission; ``corners`` (u,), ``corner_direct`` (u, p): the same at those corners.
         """
         h = self.h
-        R = h.n_receivers
         n = _CONTACT_RAYS
         rng = np.random.default_rng(self.settings.seed + 29)
         uv = _wrapped(_lattice(n).astype(np.float32)[None]
@@ -821,37 +799,19 @@ class _Rows:
         hit, t, face, side, element, col, wts = self._hit_corners(org, dirs)
         wts = self._live_weights(col, wts, live[receivers[hit // n]], live)
         emits = h.receiver_emission.max(axis=1) > 0
-        # The emitters' own faces are lit by nothing that matters here: the table's way.
-        near = (t < _CONTACT_NEAR * h.diagonal) & (element >= 0) & ~emits[np.maximum(col[:, 0], 0)]
-        fa = ~near & (col >= 0).any(axis=1)
-        keep = (col >= 0) & (wts > 0) & fa[:, None]
-        key, sums = _sum_by_key(((hit // n)[:, None] * R + col)[keep], wts[keep])
-        far = ((key // R).astype(np.int64), (key % R).astype(np.int64), sums / n)
-        j = np.flatnonzero(near)
+        # (An emitter's own face: its light is its emission, not what falls on it.)
+        j = np.flatnonzero((t < _CONTACT_NEAR * h.diagonal) & (element >= 0)
+                           & (col >= 0).all(axis=1) & ~emits[np.maximum(col[:, 0], 0)])
         pts = org[hit[j]] + dirs[hit[j]] * t[j, None]
         normal = h.grid.normal[face[j]] * np.where(side[j] == 1, -1.0, 1.0)[:, None]
-        origin = pts + normal * self.offset
-        m = len(j)
-        # The emitters' direct light at the near hits, per unit emission (colour-free).
-        direct = self._emitter_direct(pts, normal, emitters, rng)
-        # Their own gathers.
-        n2 = _CONTACT_SECONDARY
-        uv2 = _wrapped(_lattice(n2).astype(np.float32)[None]
-                       + rng.random((m, 1, 2)).astype(np.float32))
-        d2 = _cosine_directions(uv2, normal.astype(np.float32)).reshape(-1, 3)
-        hit2, _, _, _, _, col2, wts2 = self._hit_corners(np.repeat(origin, n2, axis=0), d2)
-        wts2 = self._live_weights(col2, wts2, np.ones(len(hit2), bool), live)
-        keep2 = (col2 >= 0) & (wts2 > 0)
-        key2, sums2 = _sum_by_key(((hit2 // n2)[:, None] * R + col2)[keep2], wts2[keep2])
-        second = ((key2 // R).astype(np.int64), (key2 % R).astype(np.int64), sums2 / n2)
-        own = None
-        if own_direct:
-            own = self._emitter_direct(self.r_point[receivers], self.r_normal[receivers],
-                                       emitters, rng)
-        return {"positions": np.asarray(positions, np.int64), "far": far, "own_direct": own,
+        corners = np.unique(col[j])
+        return {"positions": np.asarray(positions, np.int64),
                 "near_row": (hit[j] // n).astype(np.int64), "near_col": col[j],
-                "near_wts": wts[j], "near_direct": direct, "emitters": np.asarray(emitters),
-                "second": second}
+                "near_wts": wts[j], "emitters": np.asarray(emitters),
+                "near_direct": self._emitter_direct(pts, normal, emitters, rng),
+                "corners": corners,
+                "corner_direct": self._emitter_direct(self.r_point[corners],
+                                                      self.r_normal[corners], emitters, rng)}
 
     def _mc_table(self, receivers):
         """:meth:`ray_table` with ``16 × visibility_samples`` rays per receiver, as (receiver,
@@ -1641,13 +1601,11 @@ def _progressive(ctx, settings, tol):
 
     t_start = time.perf_counter()
     frac, message = 0.0, "shooting"
-    limited = False                                   # stopped at the shot or time limit
     while total0 > 0:
         left = float(size.sum())
         if left <= settings.unshot_threshold * (total0 - escaped):
             break
         if shots >= settings.max_shots or time.perf_counter() - t_start > settings.max_seconds:
-            limited = True
             break
         extra_all = np.zeros((h.n_patches, 3))
         if settings.overshoot:
@@ -1721,8 +1679,6 @@ def _progressive(ctx, settings, tol):
         message = f"shot {shots} patches, unshot {min(now / kept, 1.0):.2%}" + _eta(t_start, frac)
         yield Step(frac, message, unshot_fraction=now / kept, preview=preview)
     unshot_abs = np.einsum("e,ek,ekc->c", h.element_area, w, np.abs(corner_unshot))
-    if not limited:
-        L = yield from _contact_lines(ctx, L)
     return ctx.finish(L, gathered, power[receives].sum(axis=0), power.sum(axis=0), unshot_abs,
                       absorbed, escaped, settings, shot=shot_total, solver="PROGRESSIVE", shots=shots,
                       steps=steps)
@@ -1794,7 +1750,6 @@ def _gathering(ctx, settings, jacobi):
     block = 256
     rho, tau = h.receiver_rho, h.receiver_tau
     max_sweeps = max(1, settings.max_shots // max(h.n_patches, 1))
-    limited = False                       # stopped at the sweep or time limit
     sweeps = 0
     t_solve = time.perf_counter()
 
@@ -1812,7 +1767,6 @@ def _gathering(ctx, settings, jacobi):
         if ctx.emitted <= 0 or left <= settings.unshot_threshold * kept:
             break
         if sweeps >= max_sweeps or time.perf_counter() - t_start > settings.max_seconds:
-            limited = True
             break
         if jacobi:
             L = L + res
@@ -1845,8 +1799,6 @@ def _gathering(ctx, settings, jacobi):
     lum_e = h.element_area * np.einsum("ek,ek->e", w, (L @ LUMINANCE)[ev])
     shot = np.bincount(h.element_patch, lum_e, minlength=h.n_patches)
     L = L + res
-    if not limited:
-        L = yield from _contact_lines(ctx, L)
     return ctx.finish(L, gathers, ctx.rw[gathers] @ res[gathers], ctx.rw @ res, unshot_abs,
                       absorbed, escaped, settings, shot=shot,
                       solver="JACOBI" if jacobi else "GAUSS_SEIDEL", shots=0, steps=sweeps)
@@ -1865,21 +1817,18 @@ _CONTACT_REACH = 1e-3
 #: … (farther than this share of the element's size from its edges; on an edge, as where two
 #: walls meet, the neighbour's corners lie along the line and show it) …
 _CONTACT_EDGE = 0.05
-#: … for more than this share of its rays, is re-gathered by :func:`_contact_incident`:
+#: … for more than this share of its rays, is corrected by :func:`_contact_correction`:
 _CONTACT_SHARE = 0.05
 #: with this many rays; those that hit within this share of the diagonal …
 _CONTACT_RAYS = 32
 _CONTACT_NEAR = 0.05
-#: … take the light of the point they hit (this many shadow rays to each emitting patch, this
-#: many gather rays of its own), …
+#: … take the emitters' direct light at the point they hit (this many shadow rays to each
+#: emitting patch), not their element's corners' interpolation …
 _CONTACT_LIGHT_SAMPLES = 8
-_CONTACT_SECONDARY = 32
 #: … when no more patches than this emit (else the contact lines keep the table's answer).
 _CONTACT_EMITTERS = 32
 #: At most about this many rays for the contact lines (past it, the receivers most in contact).
 _CONTACT_MAX_RAYS = 1 << 23
-#: Probe rays per receiver that find the contact lines where no gather rays were cast.
-_CONTACT_PROBE_RAYS = 32
 
 
 def _table_incident(table, Le, R, pool=None):
@@ -1924,89 +1873,35 @@ def receiver_clusters(h):
     return order[start], cluster
 
 
-def _contact_incident(h, data, Lr, D, reflected):
-    """(n, 3) what the contact receivers of :meth:`_Rows.contact_gather` ``data`` gather of the
-    reflected light ``Lr`` (R, 3) (the table's part of their incident light, before the bright
-    surfaces' analytic rows add theirs): far hits the corners' ``Lr − D`` (``D``: the bright
-    surfaces' first bounce, which their rows carry); near hits the light of the point they hit —
-    its albedo × (the emitters' direct light there + its own gather of ``Lr``) + the Blender
-    lights' reflected light ``reflected`` (R, 3) interpolated there, less ``D`` there."""
+def _contact_correction(h, data):
+    """(n, 3) what the receivers on contact lines (:meth:`_Rows.contact_gather` ``data``) add
+    to the radiance the solve gave them: for each ray that lands near (the floor right at a
+    block's base), their albedo × (the emitters' direct light there, reflected by the surface it
+    hits, less what the interpolation of that element's corners gave) / the rays. The solve's
+    own answer carries everything else, its far field and the light of bright surfaces (a few
+    contact rays meeting a lamp shade's inside would be noise). Before their albedo: incident
+    light, radiance units."""
     n = len(data["positions"])
-    out = np.zeros((n, 3))
-    row, col, val = data["far"]
-    G = Lr - D
-    for c in range(3):
-        out[:, c] = np.bincount(row, val * G[col, c], minlength=n)
-    ncol, nw = data["near_col"], data["near_wts"]
-    m = len(ncol)
-    if m:
-        cc = np.maximum(ncol, 0)
-        w = np.where(ncol >= 0, nw, 0.0)[:, :, None]
-
-        def at(values):
-            return (w * values[cc]).sum(axis=1)
-
-        srow, scol, sval = data["second"]
-        own = np.stack([np.bincount(srow, sval * Lr[scol, c], minlength=m) for c in range(3)],
-                       axis=1)
-        direct = data["near_direct"] @ h.patch_emission[data["emitters"]]
-        light = at(h.receiver_rho) * (direct + own) + at(reflected) - at(D)
-        for c in range(3):
-            out[:, c] += np.bincount(data["near_row"], light[:, c], minlength=n) / _CONTACT_RAYS
-    return out
-
-
-def _contact_lines(ctx, L):
-    """Steps → ``L`` (R, 3) with the receivers on contact lines re-gathered, for the solvers
-    that cast no gather rays (see :func:`_contact_incident`; their own direct light from the
-    emitters computed again at them, the Blender lights' kept). Colour-free data cached for a
-    relight; nothing to do where something is translucent or more than
-    :data:`_CONTACT_EMITTERS` patches emit."""
-    h, rows = ctx.h, ctx.rows
-    emitters = np.flatnonzero(h.patch_emission.max(axis=1) > 0)
-    if ctx.translucent or len(emitters) > _CONTACT_EMITTERS:
-        return L
-    if rows.clear is not None and (rows.face_plane >= 0).all() and \
-            (rows.clear | np.eye(len(rows.clear), dtype=bool)).all():
-        return L                # nothing stands between any two planes: nothing stands on one
-    saved = rows.saved.setdefault("contact", {})
-    if "data" not in saved:
-        rep, cluster = receiver_clusters(h)
-        openness, hits, _ = yield from in_background(rows.ray_openness, rep, _OPENNESS_RAYS,
-                                                     fraction=0.95, message="contact lines")
-        live = (openness > 0.5)[cluster]
-        probed = np.flatnonzero(hits > 0)
-        count = yield from in_background(rows.contact_probe, rep[probed], _CONTACT_PROBE_RAYS,
-                                         fraction=0.95, message="contact lines")
-        touching = probed[(count > _CONTACT_SHARE * _CONTACT_PROBE_RAYS) & live[rep[probed]]]
-        touching = _within_contact_budget(touching, count[np.searchsorted(probed, touching)],
-                                          len(emitters))
-        data = None
-        if len(touching):
-            data = yield from in_background(rows.contact_gather, touching, rep[touching],
-                                            emitters, live, True, fraction=0.95,
-                                            message="contact lines")
-        saved["data"] = (cluster, len(rep), data)
-    cluster, n_rep, data = saved["data"]
-    if data is None:
-        return L
-    mine = np.full(n_rep, -1)
-    mine[data["positions"]] = np.arange(len(data["positions"]))
-    members = np.flatnonzero(mine[cluster] >= 0)
-    emission = h.receiver_emission
-    inc = _contact_incident(h, data, L - emission, np.zeros_like(L), ctx.reflected)
-    inc = inc + data["own_direct"] @ h.patch_emission[emitters]
-    L = L.copy()
-    L[members] = (emission + ctx.reflected)[members] + \
-        h.receiver_rho[members] * inc[mine[cluster[members]]]
-    return L
+    col, wts = data["near_col"], data["near_wts"]
+    if not len(col):
+        return np.zeros((n, 3))
+    Le = h.patch_emission[data["emitters"]]
+    corner = np.zeros((h.n_receivers, 3))
+    uc = data["corners"]
+    corner[uc] = h.receiver_rho[uc] * (data["corner_direct"] @ Le)
+    w = wts[:, :, None]
+    exact = (w * h.receiver_rho[col]).sum(axis=1) * (data["near_direct"] @ Le)
+    delta = exact - (w * corner[col]).sum(axis=1)
+    per = np.stack([np.bincount(data["near_row"], delta[:, c], minlength=n) for c in range(3)],
+                   axis=1) / _CONTACT_RAYS
+    return per
 
 
 def _within_contact_budget(touching, count, n_emitters):
     """``touching`` (sorted) cut to about :data:`_CONTACT_MAX_RAYS` rays of the contact
-    gather (half its rays near, each with its shadow and gather rays), those with the most
+    gather (its rays, and for half of them and as many corners their shadow rays), those with the most
     contact rays ``count`` first."""
-    per = _CONTACT_RAYS * (1 + (_CONTACT_LIGHT_SAMPLES * n_emitters + _CONTACT_SECONDARY) / 2)
+    per = _CONTACT_RAYS * (1 + _CONTACT_LIGHT_SAMPLES * n_emitters)
     if len(touching) * per <= _CONTACT_MAX_RAYS:
         return touching
     most = np.argsort(-np.asarray(count), kind="stable")[:int(_CONTACT_MAX_RAYS // per)]
@@ -2030,7 +1925,7 @@ def _ray_gathering(ctx, settings):
        answer's change in a sweep falls below ``settings.unshot_threshold``.
     4. Receivers on contact lines — whose rays meet another surface where they start, inside
        one of its elements (a block's base on the floor) — re-gather the answer: their near hits
-       take the light of the very point they hit (:func:`_contact_incident`), not the
+       take the light of the very point they hit (:func:`_contact_correction`), not the
        interpolation of corners centimetres away.
     """
     h, rows, R, ev, w = ctx.h, ctx.rows, ctx.R, ctx.ev, ctx.w
@@ -2201,16 +2096,14 @@ def _ray_gathering(ctx, settings):
         amb_power = np.zeros(3)
     contact = saved.get("contact")
     if contact is not None and not limited:
-        # The contact lines' receivers re-gather the answer where their rays touch other
-        # surfaces (shown values only: the books above stay the table's).
+        # The contact lines' receivers: the direct light where their rays touch other surfaces
+        # (shown values only: the books above stay the table's).
         mine = np.full(len(rep), -1)
         mine[contact["positions"]] = np.arange(len(contact["positions"]))
         members = np.flatnonzero(mine[cluster] >= 0)
-        KLc = KL.copy()
-        KLc[members] = _contact_incident(h, contact, final - emission, D,
-                                         ctx.reflected)[mine[cluster[members]]] + inc_s[members]
         final = final.copy()
-        final[members] = (emission + B + _scatter(h, KLc, twin))[members]
+        final[members] += h.receiver_rho[members] * \
+            _contact_correction(h, contact)[mine[cluster[members]]]
     return ctx.finish(final, gathers, amb_power, ctx.rw @ res, unshot_abs,
                       absorbed, escaped, settings, shot=shot, solver="RAY_GATHER",
                       shots=len(emitters), steps=sweeps)

@@ -66,15 +66,13 @@ def test_cornell_direct_light_matches_cycles_in_the_penumbrae(fresh_blend):
     assert err <= 0.015
 
 
-@pytest.mark.parametrize("solver", ["RAY_GATHER", "PROGRESSIVE"])
-def test_cornell_block_bases_match_cycles_with_the_contact_gather(fresh_blend, monkeypatch,
-                                                                  solver):
-    # Where the blocks stand on the floor the floor has no corners: interpolation shows a
-    # block's lowest corners the floor's light a few centimetres away (lit, or in the block's
-    # shadow), not the light right at the base. The contact gather re-gathers those corners
-    # with the light of the points their rays hit. Against Cycles at 256 spp on the blocks'
-    # corners at the floor (ray gathering measured 11 % without, 3.7 % with, against
-    # 512 spp × 2).
+def test_cornell_block_bases_match_cycles_with_the_contact_gather(fresh_blend, monkeypatch):
+    # Where the blocks stand on the floor the floor has no corners: ray gathering's table shows
+    # a block's lowest corners the floor's light interpolated from corners a few centimetres
+    # away (lit, or in the block's shadow), not the light right at the base. The contact gather
+    # takes the emitters' direct light at the points their near rays hit. Against Cycles at
+    # 256 spp on the blocks' corners at the floor (measured 11.4 % without, 4.9 % with).
+    solver = "RAY_GATHER"
     import radiosity_baker
     from radiosity_baker.core import solver as engine
     from radiosity_baker.operators import demo
