@@ -1898,9 +1898,9 @@ def _contact_correction(h, data):
 
 
 def _within_contact_budget(touching, count, n_emitters):
-    """``touching`` (sorted) cut to about :data:`_CONTACT_MAX_RAYS` rays of the contact
-    gather (its rays, and for half of them and as many corners their shadow rays), those with the most
-    contact rays ``count`` first."""
+    """``touching`` (sorted) cut to about :data:`_CONTACT_MAX_RAYS` rays of
+    :meth:`_Rows.contact_gather` (each receiver's rays and, at most, shadow rays from every one
+    of them to every emitter), those with the most contact rays ``count`` first."""
     per = _CONTACT_RAYS * (1 + _CONTACT_LIGHT_SAMPLES * n_emitters)
     if len(touching) * per <= _CONTACT_MAX_RAYS:
         return touching
@@ -1924,9 +1924,9 @@ def _ray_gathering(ctx, settings):
        (:func:`_extrapolated`), until the residual (the unshot power) or the extrapolated
        answer's change in a sweep falls below ``settings.unshot_threshold``.
     4. Receivers on contact lines — whose rays meet another surface where they start, inside
-       one of its elements (a block's base on the floor) — re-gather the answer: their near hits
-       take the light of the very point they hit (:func:`_contact_correction`), not the
-       interpolation of corners centimetres away.
+       one of its elements (a block's base on the floor) — get the emitters' direct light at the
+       very points their near rays hit, not the interpolation of corners centimetres away
+       (:func:`_contact_correction`); the table's answer keeps the rest.
     """
     h, rows, R, ev, w = ctx.h, ctx.rows, ctx.R, ctx.ev, ctx.w
     twin, valid = ctx.twin, ctx.valid
@@ -1983,13 +1983,13 @@ def _ray_gathering(ctx, settings):
         contact = np.zeros(len(rep), np.int64)
         contact[gatherers] = np.concatenate([p[4] for p in parts])
         del parts
-        # Receivers on a contact line (a block's base): re-gathered exactly where they touch.
+        # Open receivers on a contact line (a block's base): the direct light where they touch.
+        saved["contact"] = None
         touching = gatherers[(contact[gatherers] > _CONTACT_SHARE * n_rays)
                              & live[rep[gatherers]]]
-        touching = _within_contact_budget(touching, contact[touching], len(emitters))
-        saved["contact"] = None
         if len(touching) and not ctx.translucent and not table_emission.any() \
                 and len(emitters) <= _CONTACT_EMITTERS:
+            touching = _within_contact_budget(touching, contact[touching], len(emitters))
             saved["contact"] = yield from in_background(
                 rows.contact_gather, touching, rep[touching], emitters, live, fraction=0.45,
                 message="contact lines")
@@ -2096,8 +2096,8 @@ def _ray_gathering(ctx, settings):
         amb_power = np.zeros(3)
     contact = saved.get("contact")
     if contact is not None and not limited:
-        # The contact lines' receivers: the direct light where their rays touch other surfaces
-        # (shown values only: the books above stay the table's).
+        # The contact lines' receivers: the emitters' direct light where their rays touch other
+        # surfaces (shown values only: the books above stay the table's).
         mine = np.full(len(rep), -1)
         mine[contact["positions"]] = np.arange(len(contact["positions"]))
         members = np.flatnonzero(mine[cluster] >= 0)
