@@ -54,13 +54,17 @@ CACHE = os.path.join(HERE, ".cache")
 #: shows each face's normal side (``side_output="FRONT"``), as Cycles' bake does: the default
 #: *Auto* would show the inside of the office's lamp shade, lit at point-blank range.
 _FRONT = dict(side_output="FRONT")
+#: The ray-gather sweep comes first (:data:`SWEEP` points): its curve is interpolated.
 OURS = [
     ("ray gather, 4 samples", dict(solver="RAY_GATHER", visibility_samples=4, **_FRONT)),
+    ("ray gather, 8 samples", dict(solver="RAY_GATHER", visibility_samples=8, **_FRONT)),
     ("ray gather, 16 samples", dict(solver="RAY_GATHER", **_FRONT)),
+    ("ray gather, 32 samples", dict(solver="RAY_GATHER", visibility_samples=32, **_FRONT)),
     ("ray gather, 64 samples", dict(solver="RAY_GATHER", visibility_samples=64, **_FRONT)),
     ("progressive", dict(solver="PROGRESSIVE", **_FRONT)),
     ("default solver (AUTO)", dict(**_FRONT)),
 ]
+SWEEP = 5
 
 
 # -- scenes ------------------------------------------------------------------------------------
@@ -272,15 +276,17 @@ def bench_scene(name, spp_list, ref_spp, lines, panels, speedups):
                      + (f"{t_c:.2f} s{how}" if t_c else "not reached")
                      + (f" → **{t_c / t_o:.1f}×**" if t_o and t_c else ""))
     lines.append("")
-    panels.append((name.upper(), {"OURS (RAY GATHER)": [p for p in ours[:3] if p[1]],
-                                  "OURS (PROGRESSIVE)": [p for p in ours[3:4] if p[1]],
+    panels.append((name.upper(), {"OURS (RAY GATHER)": [p for p in ours[:SWEEP] if p[1]],
+                                  "OURS (PROGRESSIVE)": [p for p in ours[SWEEP:SWEEP + 1]
+                                                         if p[1]],
                                   "CYCLES": [p for p in cyc if p[1]]}))
 
 
 def ours_time_at(ours, goal):
-    """Our time at ``goal``: along the ray-gather sweep (its first three points), or the time of
-    the fastest run whose error is already at or under the goal, whichever is less."""
-    times = [time_at(ours[:3], goal)] + [s for s, c in ours if c is not None and c <= goal]
+    """Our time at ``goal``: along the ray-gather sweep (its first :data:`SWEEP` points), or
+    the time of the fastest run whose error is already at or under the goal, whichever is
+    less."""
+    times = [time_at(ours[:SWEEP], goal)] + [s for s, c in ours if c is not None and c <= goal]
     times = [t for t in times if t]
     return min(times) if times else None
 

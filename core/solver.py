@@ -591,7 +591,7 @@ class _Rows:
 
         Returns
         -------
-        list of (row, start, col, val, contact), one per chunk of receivers, in order (CSR:
+        list of (row, start, col, val, contact, reach), one per chunk of receivers, in order (CSR:
         entries ``start[i]`` up to the next start belong to ``row[i]``):
         row : (k,) int32 — positions in ``receivers`` of the gathering receivers
         start : (k,) int64 — their first entries
@@ -599,6 +599,7 @@ class _Rows:
         val : (n,) float32 — its weight
         contact : (chunk,) int32 — each receiver's rays that met another surface where they
             start, inside one of its elements (see :meth:`contact_gather`)
+        reach : (chunk,) float64 — Σ 1/t over each receiver's hits (t the hit's distance)
 
         ``live`` (R,) bool: corners light can reach. A hit spreads its weight over the corners of
         its element on the gathering receiver's side (when it has any): seen from the room, the
@@ -749,6 +750,9 @@ class _Rows:
         org = np.repeat(self.r_origin[rr], n, axis=0)
         hit, t, face, side, element, col, wts = self._hit_corners(org, dirs)
         contact = self._contact_count(org, dirs, hit, t, element, n, len(rr))
+        # Σ 1/t over each receiver's hits (its rays' harmonic mean distance: see _smoothing).
+        reach = np.bincount(hit // n, 1.0 / np.maximum(t, 1e-9 * self.h.diagonal),
+                            minlength=len(rr))
         if live is not None:
             wts = self._live_weights(col, wts, live[rr[hit // n]], live)
         keep = (col >= 0) & (wts > 0)
@@ -773,7 +777,7 @@ class _Rows:
         row = key // R + a
         start = np.flatnonzero(np.concatenate([[True], row[1:] != row[:-1]]))
         return (row[start].astype(np.int32), start, (key % R).astype(np.int32),
-                (sums / n).astype(np.float32), contact)
+                (sums / n).astype(np.float32), contact, reach)
 
     def contact_gather(self, positions, receivers, emitters, live):
         """The colour-free part of :func:`_contact_correction` for ``receivers`` (n,) on contact
@@ -1853,6 +1857,65 @@ def _table_incident(table, Le, R, pool=None):
     return out
 
 
+#: The gathered light of a receiver cluster is averaged with its neighbours' (clusters sharing an
+#: element with it) within this share of its rays' harmonic mean distance (Ward's irradiance
+#: caching radius: small where something stands close, at a block's base or in a corner) …
+_SMOOTH_RADIUS = 0.3
+#: … at this many gather rays, shrinking as 1 / rays (the noise it averages away shrinks, the
+#: blur of the light's own detail does not): at the default 256 rays it reaches few neighbours.
+_SMOOTH_RAYS = 64
+
+
+def _smoothing(h, rep, cluster, ev, w, inv_distance, live, n_rays):
+    """Neighbour weights for :func:`_smoothed`, from the geometry only (a relight keeps them).
+
+    rep, cluster : receiver clusters (:func:`receiver_clusters`); ``ev``, ``w`` (E, 4) the
+    elements' receivers and corner weights; ``inv_distance`` (C,) each cluster's mean 1/t over
+    its gather rays (0: it gathers nothing); ``live`` (C,) bool open (not enclosed).
+
+    Cluster j counts for cluster i with weight max(0, 1 − |p_i − p_j| / r), r = radius × the
+    smaller of their harmonic mean distances, where both share an element, face the same way
+    and are both open or both enclosed; itself with weight 1.
+
+    Returns (i, j, weight, C) as flat arrays, or None where no neighbour counts.
+    """
+    C = len(rep)
+    share = _SMOOTH_RADIUS * _SMOOTH_RAYS / max(n_rays, 1)
+    mean_distance = np.where(inv_distance > 0, 1.0 / np.maximum(inv_distance, 1e-300), 0.0)
+    ce = np.where(w > 0, cluster[ev], -1)                              # (E, 4)
+    # Only elements whose radius can reach from one corner to another (none, at the default rays
+    # in a large floor plan: there it costs a scan of the elements).
+    corners = h.receiver_position[ev]
+    edge = np.full(len(ev), np.inf)
+    for a, b in ((0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3)):
+        d = np.linalg.norm(corners[:, a] - corners[:, b], axis=1)
+        edge = np.minimum(edge, np.where((w[:, a] > 0) & (w[:, b] > 0), d, np.inf))
+    reach = share * np.where(ce >= 0, mean_distance[np.maximum(ce, 0)], 0.0).max(axis=1)
+    ce = ce[reach >= edge]
+    i = np.repeat(ce, 4, axis=1).ravel()
+    j = np.tile(ce, (1, 4)).ravel()
+    ok = (i >= 0) & (j >= 0) & (i != j)
+    key = np.unique(i[ok] * C + j[ok])
+    i, j = key // C, key % C
+    r = share * np.minimum(mean_distance[i], mean_distance[j])
+    d = np.linalg.norm(h.receiver_position[rep[i]] - h.receiver_position[rep[j]], axis=1)
+    wt = np.clip(1.0 - d / np.maximum(r, 1e-300), 0.0, 1.0)
+    wt *= (live[i] == live[j]) & \
+        (np.einsum("ij,ij->i", h.receiver_normal[rep[i]], h.receiver_normal[rep[j]]) > 0.99)
+    keep = np.flatnonzero(wt > 0)
+    if not len(keep):
+        return None
+    return i[keep], j[keep], wt[keep], C
+
+
+def _smoothed(smoothing, x):
+    """(C, 3) ``x`` (C, 3) per cluster averaged over the neighbours :func:`_smoothing` gives."""
+    i, j, wt, C = smoothing
+    total = 1.0 + np.bincount(i, wt, minlength=C)
+    return (x + np.stack([np.bincount(i, wt * x[j, c], minlength=C) for c in range(3)], axis=1)) \
+        / total[:, None]
+
+
 def receiver_clusters(h):
     """Receivers that share a position (within 10⁻⁶ of the scene) and a normal.
 
@@ -1927,6 +1990,9 @@ def _ray_gathering(ctx, settings):
        one of its elements (a block's base on the floor) — get the emitters' direct light at the
        very points their near rays hit, not the interpolation of corners centimetres away
        (:func:`_contact_correction`); the table's answer keeps the rest.
+    5. At a few rays a receiver, its gathered light (not the emitters' direct light) is
+       averaged with its neighbours' within a radius that shrinks with the rays and with the
+       distance to what stands close (:func:`_smoothing`).
     """
     h, rows, R, ev, w = ctx.h, ctx.rows, ctx.R, ctx.ev, ctx.w
     twin, valid = ctx.twin, ctx.valid
@@ -1979,9 +2045,13 @@ def _ray_gathering(ctx, settings):
         parts = yield from in_background(rows.ray_corner_table, rep[gatherers], n_rays,
                                          live, fraction=0.2, message="casting gather rays")
         saved["table"] = [(gatherers[row].astype(np.int32), start, col, val)
-                          for row, start, col, val, _ in parts]
+                          for row, start, col, val, _, _ in parts]
         contact = np.zeros(len(rep), np.int64)
         contact[gatherers] = np.concatenate([p[4] for p in parts])
+        reach = np.zeros(len(rep))
+        reach[gatherers] = np.concatenate([p[5] for p in parts])
+        saved["smooth"] = _smoothing(h, rep, cluster, ev, w, reach / n_rays, openness > 0.5,
+                                     n_rays)
         del parts
         # Open receivers on a contact line (a block's base): the direct light where they touch.
         saved["contact"] = None
@@ -2094,6 +2164,12 @@ def _ray_gathering(ctx, settings):
         final, amb_power = L + res, ctx.rw[gathers] @ res[gathers]
     else:
         amb_power = np.zeros(3)
+    smooth = saved.get("smooth")
+    if smooth is not None:
+        # The table's gathered light, averaged over neighbouring clusters where its noise is
+        # larger than its detail (:func:`_smoothing`); the emitters' direct light stays sharp.
+        x = _table_incident(table, final - emission + table_emission - D, len(rep), rows.pool)
+        final = final + _scatter(h, (_smoothed(smooth, x) - x)[cluster], twin)
     contact = saved.get("contact")
     if contact is not None and not limited:
         # The contact lines' receivers: the emitters' direct light where their rays touch other

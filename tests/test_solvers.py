@@ -245,6 +245,37 @@ def test_ray_gathering_casts_a_shifted_lattice_with_less_noise_than_jittered_str
     assert lattice < 1.95e-2 < jittered, (lattice, jittered)
 
 
+def test_ray_gathering_averages_a_few_rays_noise_over_neighbours_but_not_the_defaults(monkeypatch):
+    # At a few rays a receiver the table's gathered light is mostly noise: it is averaged over
+    # the neighbouring corners within 0.3 × the rays' harmonic mean distance at 64 rays, a
+    # radius shrinking as 1 / rays. Against this solver at 4096 rays (another seed), the Cornell
+    # box at 4 samples (64 rays) measured 3.2 % without, 2.0 % with; the mean kept to 0.1 %.
+    # At the default 16 samples the radius reaches almost no neighbour (corners move 0.2 %).
+    from radiosity_baker.core import solver
+    scene = ds.to_scene(ds.cornell_box(8), ds.CORNELL_MATERIALS)
+    light = list(ds.CORNELL_MATERIALS).index("Light")
+
+    def luminance(samples, seed=1):
+        r = bake_scene(scene, BakeSettings(solver="RAY_GATHER", seed=seed, side_output="FRONT",
+                                           visibility_samples=samples))
+        g = r.scene.geometry
+        keep = (g.faces >= 0) & (np.asarray(g.face_material) != light)[:, None]
+        return r.corner_radiance[keep] @ LUMINANCE
+
+    def error(a, b):
+        return float(np.sqrt(np.mean((a - b) ** 2)) / np.mean(b))
+
+    ref = luminance(256, seed=0)
+    few, default = luminance(4), luminance(16)
+    monkeypatch.setattr(solver, "_SMOOTH_RADIUS", 0.0)
+    few_plain, default_plain = luminance(4), luminance(16)
+    print(f"4 samples: {error(few, ref):.4f} averaged, {error(few_plain, ref):.4f} not; "
+          f"16 samples: corners moved {error(default, default_plain):.4f}")
+    assert error(few, ref) < 0.75 * error(few_plain, ref)
+    assert abs(few.mean() / few_plain.mean() - 1) < 2e-3
+    assert error(default, default_plain) < 5e-3
+
+
 def test_ray_gathering_hits_elements_in_their_own_scene_as_the_quadtree_finds_them(monkeypatch):
     # The gather rays are cast at a scene of the elements' own triangles where a face has
     # several: a hit names its element and (from Embree's barycentrics) its weights, with no
