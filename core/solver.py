@@ -368,6 +368,37 @@ class _Rows:
         return RayCaster(tris, threads=1), face, elem, second
 
     @cached_property
+    def _prim_table(self):
+        """Per triangle of the gather rays' scene (:attr:`leaf_scene`, or the faces' own): what
+        :meth:`_hit_corners` reads of a hit, one gather each.
+
+        face : (T,) int64 — its input face
+        second : (T,) bool — a (0, 2, 3) half
+        cols : (2T, 4) int64 — row 2t + s: the receivers at the corners of its element (its
+            face's, for a face of one element or one the quadtree must search) on side s
+        element : (T,) int64 — its side-0 element (−1: the quadtree finds it)
+        bilinear : (T,) bool — an element quad's own triangle: bilinear weights
+        look : (T,) bool — a triangle of a face of several elements, not an element's own
+        """
+        h = self.h
+        F = len(h.grid.corners)
+        E0 = h.n_elements // 2
+        scene = self.leaf_scene
+        if scene is None:
+            face = self.prim_face
+            elem, second = np.full(len(face), -1), np.arange(len(face)) >= F
+        else:
+            _, face, elem, second = scene
+        cols = self._side_corners.reshape(F, 2, 4)[face]                    # (T, 2, 4)
+        on = np.flatnonzero(elem >= 0)
+        for s in (0, 1):
+            cols[on, s] = h.element_vertices[elem[on] + s * E0]
+        single = self.face_single[face]
+        element = np.where(single, h.face_elements[face], elem)
+        bilinear = (elem >= 0) & (h.element_nverts[np.maximum(elem, 0)] == 4)
+        return (face, second, cols.reshape(-1, 4), element, bilinear, ~single & (elem < 0))
+
+    @cached_property
     def _normal32(self):
         """(F, 3) float32 face normals: a hit's side is the sign of its float32 ray's dot."""
         return self.h.grid.normal.astype(np.float32)
@@ -632,41 +663,37 @@ class _Rows:
         at that element's corners on that side (k, 4; −1: none) and their interpolation weights
         there (k, 4)."""
         h = self.h
-        F = len(h.grid.corners)
         E0 = h.n_elements // 2
         scene = self.leaf_scene
         if scene is None:
             prim, t, bu, bv = self.caster.intersect(org, dirs, barycentric=True)
         else:
-            caster, t_face, t_elem, t_second = scene
-            prim, t, bu, bv = caster.intersect(org, dirs, barycentric=True)
+            prim, t, bu, bv = scene[0].intersect(org, dirs, barycentric=True)
             self.caster.rays_cast += len(org)
+        t_face, t_second, t_cols, t_element, t_bilinear, t_look = self._prim_table
         hit = np.flatnonzero(prim >= 0)
         p = prim[hit]
-        if scene is None:
-            face, elem, second = self.prim_face[p], np.full(len(p), -1), p >= F
-        else:
-            face, elem, second = t_face[p], t_elem[p], t_second[p]
+        face, second = t_face[p], t_second[p]
         side = (np.einsum("ij,ij->i", dirs[hit], self._normal32[face]) > 0).astype(np.int64)
         u, v = bu[hit].astype(np.float64), bv[hit].astype(np.float64)
-        zero = np.zeros_like(u)
-        wts = np.stack([1 - u - v, np.where(second, zero, u), np.where(second, u, v),
-                        np.where(second, v, zero)], axis=1)
-        col = self._side_corners[2 * face + side]                         # (k, 4)
-        single = self.face_single[face]
-        element = np.where(single, h.face_elements[face], elem)
-        on = np.flatnonzero(elem >= 0)
-        if len(on):
-            # A hit on an element's own triangle: its corners; a quad's weights bilinear, from
-            # the hit's place in the element's unit square (Embree's barycentrics of a hair
-            # outside its triangle kept on it).
-            e = elem[on]
-            col[on] = h.element_vertices[e + side[on] * E0]
-            q = on[h.element_nverts[e] == 4]
+        col = t_cols[2 * p + side]                                          # (k, 4)
+        element = t_element[p]
+        wts = np.empty((len(hit), 4))
+        # A hit on an element's own triangle: a quad's weights bilinear, from the hit's place in
+        # the element's unit square (Embree's barycentrics of a hair outside its triangle kept
+        # on it); elsewhere its triangle's barycentrics.
+        quad = t_bilinear[p]
+        q, b = np.flatnonzero(quad), np.flatnonzero(~quad)
+        if len(q):
             uq, vq = clamped_barycentrics(u[q], v[q])
-            wts[q] = bilinear_weights(np.where(second[q], uq, uq + vq),
-                                      np.where(second[q], uq + vq, vq))
-        look = np.flatnonzero(~single & (elem < 0))
+            sq = second[q]
+            wts[q] = bilinear_weights(np.where(sq, uq, uq + vq), np.where(sq, uq + vq, vq))
+        if len(b):
+            ub, vb, sb = u[b], v[b], second[b]
+            zero = np.zeros_like(ub)
+            wts[b] = np.stack([1 - ub - vb, np.where(sb, zero, ub), np.where(sb, ub, vb),
+                               np.where(sb, vb, zero)], axis=1)
+        look = np.flatnonzero(t_look[p])
         if len(look):
             pts = org[hit[look]] + dirs[hit[look]] * t[hit[look], None]
             lat = h.grid.hit_to_lattice(face[look], second[look], u[look], v[look], pts)
@@ -682,12 +709,20 @@ class _Rows:
         """``wts`` re-spread over the corners on the gathering receiver's side of the
         discontinuity (``mine`` (k,) bool: it is open; ``live`` (R,) bool per corner): open ones
         for an open receiver, enclosed ones for an enclosed one (so no light leaks in)."""
-        lw = wts * (live[np.maximum(col, 0)] == mine[:, None])
-        # (Four columns added: a sum over a short last axis is several times slower.)
-        total = wts[:, 0] + wts[:, 1] + wts[:, 2] + wts[:, 3]
+        same = live[np.maximum(col, 0)] == mine[:, None]
+        # Only hits with a corner on the other side change (four columns and-ed or added: a
+        # reduction over a short last axis is several times slower).
+        mixed = np.flatnonzero(~(same[:, 0] & same[:, 1] & same[:, 2] & same[:, 3]))
+        if not len(mixed):
+            return wts
+        w = wts[mixed]
+        lw = w * same[mixed]
+        total = w[:, 0] + w[:, 1] + w[:, 2] + w[:, 3]
         live_total = lw[:, 0] + lw[:, 1] + lw[:, 2] + lw[:, 3]
-        return np.where((live_total > 0)[:, None],
-                        lw * (total / np.where(live_total > 0, live_total, 1.0))[:, None], wts)
+        out = wts.copy()
+        out[mixed] = np.where((live_total > 0)[:, None],
+                              lw * (total / np.where(live_total > 0, live_total, 1.0))[:, None], w)
+        return out
 
     def _off_edges(self, element, points):
         """(k,) bool: ``points`` on side-0 ``element`` s lie inside them, not on their edges
@@ -750,14 +785,15 @@ class _Rows:
         org = np.repeat(self.r_origin[rr], n, axis=0)
         hit, t, face, side, element, col, wts = self._hit_corners(org, dirs)
         contact = self._contact_count(org, dirs, hit, t, element, n, len(rr))
+        mine = hit // n                                   # the hits' rows in the chunk
         # Σ 1/t over each receiver's hits (its rays' harmonic mean distance: see _smoothing).
-        reach = np.bincount(hit // n, 1.0 / np.maximum(t, 1e-9 * self.h.diagonal),
+        reach = np.bincount(mine, 1.0 / np.maximum(t, 1e-9 * self.h.diagonal),
                             minlength=len(rr))
         if live is not None:
-            wts = self._live_weights(col, wts, live[rr[hit // n]], live)
+            wts = self._live_weights(col, wts, live[rr[mine]], live)
         keep = (col >= 0) & (wts > 0)
         # (row in the chunk, corner) → one integer, in row order
-        flat = ((hit // n)[:, None] * R + col)[keep]
+        flat = (mine[:, None] * R + col)[keep]
         if R <= 32 * len(flat) / max(len(rr), 1):
             # Few corners against the entries a receiver makes (a small scene): sum into dense
             # (rows × corners) blocks of 2²⁰ — no sort; the same sums, added in the same order.
