@@ -696,7 +696,8 @@ def _finish(full, coincident, h, sol, L, reached, settings, warnings, seconds, r
         warnings.append(f"{sol.energy.discretization / sol.energy.emitted:.0%} of the emitted light "
                         "fell between receivers (a bright spot on coarse elements, usually next to "
                         "a lamp) and is missing from the result: use a smaller Element Size or a "
-                        "greater Split Depth")
+                        "greater Split Depth. Where it falls inside a closed object (the back of "
+                        "an emitting panel in a luminaire's housing) nobody sees it")
     if sol.unshot_fraction > settings.unshot_threshold:
         warnings.append(f"Stopped at the shot/time limit with {sol.unshot_fraction:.1%} of the power "
                         f"unshot (target {settings.unshot_threshold:.1%})")
