@@ -129,9 +129,15 @@ def sample_polygons(polygons, is_quad, uv):
     """
     if uv.ndim == 2:
         uv = np.broadcast_to(uv, (polygons.shape[0],) + uv.shape)
+    # Each sample's weights on the four corners, then one batched (s, 4) @ (4, 3) per polygon.
+    return sample_weights(is_quad, uv) @ polygons
+
+
+def sample_weights(is_quad, uv):
+    """(k, s, 4) the corner weights of :func:`sample_polygons`' points (which are these weights
+    times the corners): bilinear for quads; triangles remapped area-uniformly (u ← √u, v
+    scaled by it), their 4th weight 0. ``uv`` (k, s, 2)."""
     u, v = uv[..., 0], uv[..., 1]
-    # Each sample's weights on the four corners, then one batched (s, 4) @ (4, 3) per polygon:
-    # bilinear for quads; triangles remapped area-uniformly (u ← √u, v scaled by it).
     tri = ~np.asarray(is_quad, bool)[:, None]
     su = np.where(tri, np.sqrt(u), u)
     a = 1 - su
@@ -140,7 +146,7 @@ def sample_polygons(polygons, is_quad, uv):
     w[..., 1] = su * (1 - v)
     w[..., 2] = su * v
     w[..., 3] = np.where(tri, 0.0, a * v)
-    return w @ polygons
+    return w
 
 
 def sub_templates(s):

@@ -43,7 +43,7 @@ import numpy as np
 
 from .steps import Step, drive, in_background
 from .hemicube import hemicube_cells, local_frames
-from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons,
+from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons, sample_weights,
                          stratified_unit_square, sub_templates)
 from .hierarchy import bilinear_weights, clamped_barycentrics
 from .raycast import RayCaster
@@ -421,16 +421,18 @@ class _Rows:
             self.pool.shutdown(wait=False)
             self.pool = None
 
-    def gather_rows(self, patches, receivers):
-        """Rows of ``patches`` restricted to ``receivers`` (not cached): for a final gather."""
+    def gather_rows(self, patches, receivers, corners=False):
+        """Rows of ``patches`` restricted to ``receivers`` (not cached): for a final gather.
+        ``corners``: every entry on its element's corners (see :meth:`_far_field`)."""
         if self.pool is not None and len(patches) > 1:
             halves = [patches[0::2], patches[1::2]]
             rngs = self.rng.spawn(2)
             out = {}
-            for part in self.pool.map(lambda a: self._compute(a[0], a[1], receivers), zip(halves, rngs)):
+            for part in self.pool.map(lambda a: self._compute(a[0], a[1], receivers, corners),
+                                      zip(halves, rngs)):
                 out.update(part)
         else:
-            out = self._compute(patches, self.rng, receivers)
+            out = self._compute(patches, self.rng, receivers, corners)
         return [out[int(p)] for p in patches]
 
     def get(self, patches):
@@ -517,11 +519,13 @@ class _Rows:
         return self._visible(org, self._pull_back(org, pts.reshape(-1, 3)),
                              np.repeat(self._pair_clear(receivers, elements), 4)).reshape(-1, 4)
 
-    def _trace_elements(self, n_s, r_idx, s_loc, pair, elem, per_elem, rng):
+    def _trace_elements(self, n_s, r_idx, s_loc, pair, elem, per_elem, rng, corners=False):
         """Cast ``per_elem`` stratified rays from each pair's receiver into each element entry.
 
         Returns per entry: visible rays, rays, Σ w·visible and Σ w, with w the point-to-point
-        kernel cosθr·cosθs/r² of each ray (a ratio estimator of the occluded form factor).
+        kernel cosθr·cosθs/r² of each ray (a ratio estimator of the occluded form factor); with
+        ``corners``, also (n, 4) Σ w·visible·b, b the ray's target's weights on the element's
+        corners (where the visible part of the element lies: see :meth:`_far_field`).
         """
         h = self.h
         k = int(per_elem)
@@ -539,8 +543,12 @@ class _Rows:
         w = (np.maximum(np.einsum("ij,ij->i", d, nr), 0.0)
              * np.maximum(-np.einsum("ij,ij->i", d, np.repeat(ns, k, axis=0)), 0.0)
              / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300) ** 2)
-        return (seen.reshape(n, k).sum(axis=1), np.full(n, float(k)),
-                (w * seen).reshape(n, k).sum(axis=1), w.reshape(n, k).sum(axis=1))
+        out = (seen.reshape(n, k).sum(axis=1), np.full(n, float(k)),
+               (w * seen).reshape(n, k).sum(axis=1), w.reshape(n, k).sum(axis=1))
+        if corners:
+            b = sample_weights(h.element_nverts[elem] == 4, uv)                # (n, k, 4)
+            out += (np.einsum("nk,nkc->nc", (w * seen).reshape(n, k), b),)
+        return out
 
     def ray_table(self, receivers, rays, seed_salt=11):
         """Monte Carlo form factors by ray casting from the receivers (Malley's method): ``rays``
@@ -601,6 +609,9 @@ class _Rows:
         F = len(h.grid.corners)
         emits = h.patch_emission.max(axis=1) > 0
         face_emits = np.bincount(h.patch_face[emits], minlength=F) > 0
+        # A face whose back emits (a two-sided lamp) is a light seen from there, not the inside
+        # of an enclosure: the ceiling right above such a lamp is open.
+        back_emits = np.bincount(h.patch_face[emits & (h.patch_side == 1)], minlength=F) > 0
         chunk = max(1, (1 << 20) // n)
         for a in range(0, len(receivers), chunk):
             rr = receivers[a:a + chunk]
@@ -608,7 +619,8 @@ class _Rows:
             dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
             prim, _ = self.caster.intersect(np.repeat(self.r_origin[rr], n, axis=0), dirs)
             face = self.prim_face[np.maximum(prim, 0)]
-            back = (prim >= 0) & (np.einsum("ij,ij->i", dirs, h.grid.normal[face]) > 0)
+            back = (prim >= 0) & (np.einsum("ij,ij->i", dirs, h.grid.normal[face]) > 0) \
+                & ~back_emits[face]
             out[a:a + len(rr)] = 1.0 - back.reshape(len(rr), n).mean(axis=1)
             hits[a:a + len(rr)] = (prim >= 0).reshape(len(rr), n).mean(axis=1)
             lands[a:a + len(rr)] = ((prim >= 0) & ~face_emits[face]).reshape(len(rr), n).mean(axis=1)
@@ -977,12 +989,12 @@ class _Rows:
             pair, elem, coeff = pair[keep], elem[keep], coeff[keep]
         return pair, elem, coeff
 
-    def _compute(self, shooters, rng, receivers=None):
+    def _compute(self, shooters, rng, receivers=None, corners=False):
         if self.method == "HEMICUBE":
             return self._compute_hemicube(shooters, receivers)
         if self.method == "MONTE_CARLO":
             return self._compute_monte_carlo(shooters, receivers)
-        return self._compute_analytic(shooters, rng, receivers)
+        return self._compute_analytic(shooters, rng, receivers, corners)
 
     def _compute_hemicube(self, shooters, receivers=None):
         """Rows by a hemicube at each shooter's centroid (Cohen, Chen, Wallace, Greenberg 1988):
@@ -1040,16 +1052,23 @@ class _Rows:
             yield slice(start, stop)
             start = stop
 
-    def _far_field(self, shooters, n_s, r_idx, s_loc, f, k_full, far, rng):
+    def _far_field(self, shooters, n_s, r_idx, s_loc, f, k_full, far, rng, corners=False):
         """Far-field entries (pair, element, value) of the pairs ``far``, stratified by the
         patch's elements: one ray per element first; pairs whose rays disagree (a shadow
         boundary) get the shooter's full count on top. Each element then carries its share of
         the occluded form factor, so it shoots its own radiance — a patch that runs under an
-        object does not shoot its lit part's light from under the object."""
+        object does not shoot its lit part's light from under the object.
+
+        With ``corners`` the values are (n, 4) coefficients on each element's corners: the
+        visible part of an element shoots the radiance interpolated there, not the element's
+        mean (a lamp-lit ceiling's hot spot, hidden from the floor by the lamp right under its
+        brightest corner, is not shot as if its dim part were hidden as much).
+        """
         h = self.h
         pair, elem, counts = self._expand(shooters, s_loc[far])
-        hits, n_rays, seen_w, weight = self._trace_elements(n_s, r_idx[far], s_loc[far],
-                                                            pair, elem, 1, rng)
+        hits, n_rays, seen_w, weight, *cw = self._trace_elements(
+            n_s, r_idx[far], s_loc[far], pair, elem, 1, rng, corners)
+        seen_c = cw[0] if corners else None
         p_hits = np.bincount(pair, hits, minlength=len(far))
         p_rays = np.bincount(pair, n_rays, minlength=len(far))
         k_more = np.maximum(2, -(-k_full[s_loc[far]] // np.maximum(counts, 1)))
@@ -1070,12 +1089,15 @@ class _Rows:
             sel = np.flatnonzero(partial[pair])
             for kk in np.unique(k_more[partial]):
                 sub = sel[k_more[pair[sel]] == kk]
-                mh, mn, msw, mw = self._trace_elements(n_s, r_idx[far], s_loc[far],
-                                                       pair[sub], elem[sub], kk, rng)
+                mh, mn, msw, mw, *mc = self._trace_elements(n_s, r_idx[far], s_loc[far],
+                                                            pair[sub], elem[sub], kk, rng,
+                                                            corners)
                 hits[sub] += mh
                 n_rays[sub] += mn
                 seen_w[sub] += msw
                 weight[sub] += mw
+                if corners:
+                    seen_c[sub] += mc[0]
         # An element of a refined emitter pair whose rays disagree lies in the light's
         # penumbra: measured again with _EMITTER_PENUMBRA × its rays, the new estimate
         # replacing the old (a soft shadow's steps of 1/9 of an element are visible noise).
@@ -1095,8 +1117,11 @@ class _Rows:
                 step = max(1, _PENUMBRA_RAYS // int(kk))
                 for c in range(0, len(same), step):
                     sub = same[c:c + step]
-                    hits[sub], n_rays[sub], seen_w[sub], weight[sub] = self._trace_elements(
-                        n_s, r_idx[far], s_loc[far], pair[sub], elem[sub], int(kk), rng)
+                    got = self._trace_elements(n_s, r_idx[far], s_loc[far], pair[sub],
+                                               elem[sub], int(kk), rng, corners)
+                    hits[sub], n_rays[sub], seen_w[sub], weight[sub] = got[:4]
+                    if corners:
+                        seen_c[sub] = got[4]
         # Each element's part of the patch's kernel integral is its area × its rays' mean
         # kernel (elements of one patch differ in size once subdivision has split some).
         a_e = h.element_area[elem] / np.maximum(n_rays, 1)
@@ -1105,11 +1130,24 @@ class _Rows:
         A_ = np.bincount(pair, h.element_area[elem], minlength=len(far))
         share = np.where(W[pair] > 0, seen_w / np.where(W[pair] > 0, W[pair], 1.0),
                          hits * a_e / np.maximum(A_[pair], 1e-300))
-        val = f[far][pair] * share
-        keep = val > 0
+        if corners:
+            # The same share, split over the corners by where its visible rays landed.
+            # (seen_w already carries a_e; seen_c gets it here)
+            split = np.where((seen_w > 0)[:, None],
+                             seen_c * (a_e / np.where(seen_w > 0, seen_w, 1.0))[:, None],
+                             self.w[elem])
+            val = (f[far][pair] * share)[:, None] * split
+            keep = val.sum(axis=1) > 0
+        else:
+            val = f[far][pair] * share
+            keep = val > 0
         return far[pair[keep]], elem[keep], val[keep]
 
-    def _compute_analytic(self, shooters, rng, receivers=None):
+    def _compute_analytic(self, shooters, rng, receivers=None, corners=False):
+        """Hybrid rows of ``shooters``: analytic point-to-polygon form factors × ray-cast
+        visibility, far pairs by :meth:`_far_field`, near ones by :meth:`_near_field`. With
+        ``corners`` every entry carries coefficients on its element's corners (rows whose far
+        entries are empty)."""
         h = self.h
         shooters = np.asarray(shooters, np.int64)
         poly = h.patch_polygon[shooters]                       # (s, 4, 3)
@@ -1141,13 +1179,13 @@ class _Rows:
         # Far field (see _far_field) and near field, each in chunks of pairs whose (pair,
         # element) expansion stays within _EXPAND_CHUNK entries: large patches of many elements
         # over many receivers would not fit in memory at once.
-        parts = [self._far_field(shooters, n_s, r_idx, s_loc, f, k_full, far[c], rng)
+        parts = [self._far_field(shooters, n_s, r_idx, s_loc, f, k_full, far[c], rng, corners)
                  for c in self._chunks(shooters, s_loc[far], _EXPAND_CHUNK)]
         if parts:
             f_pair, f_elem, f_val = (np.concatenate(x) for x in zip(*parts))
         else:
             f_pair = f_elem = np.zeros(0, np.int64)
-            f_val = np.zeros(0)
+            f_val = np.zeros((0, 4) if corners else 0)
         near_idx = np.flatnonzero(near)
         parts = []
         for c in self._chunks(shooters, s_loc[near_idx], _EXPAND_CHUNK // 8):
@@ -1161,6 +1199,17 @@ class _Rows:
             n_val = np.zeros((0, 4))
         n_recv = r_idx[near_idx][n_pair]
         n_shooter = s_loc[near_idx][n_pair]
+        if corners:
+            # The far entries' corner coefficients join the near ones, in shooter order.
+            n_recv = np.concatenate([n_recv, r_idx[f_pair]])
+            n_elem = np.concatenate([n_elem, f_elem])
+            n_val = np.concatenate([n_val, f_val])
+            n_shooter = np.concatenate([n_shooter, s_loc[f_pair]])
+            order = np.argsort(n_shooter, kind="stable")
+            n_recv, n_elem, n_val, n_shooter = (x[order] for x in
+                                                (n_recv, n_elem, n_val, n_shooter))
+            f_pair = f_elem = np.zeros(0, np.int64)
+            f_val = np.zeros(0)
         # Pairs are sorted by shooter and the expansions keep their order: slice rows directly.
         f_shooter = s_loc[f_pair]
         f_recv = r_idx[f_pair]
@@ -1276,8 +1325,9 @@ def _incident(got, corner_values, w, reachable, ev, R, pool=None, elements=None)
         r = np.concatenate([g[0] for g in part]).astype(np.intp)
         e = np.concatenate([g[1] for g in part]).astype(np.intp)
         f = np.concatenate([g[2] for g in part])
+        # (float64 even without far entries: bincount of none gives integers)
         return np.stack([np.bincount(r, f * np.take(elem_mean[c], e), minlength=R)
-                         for c in range(3)], axis=1)
+                         for c in range(3)], axis=1).astype(np.float64, copy=False)
 
     if pool is not None and len(got) > 1 and sum(len(g[0]) for g in got) > _INCIDENT_SPLIT:
         a, b = pool.map(far, [got[0::2], got[1::2]])
@@ -2136,7 +2186,8 @@ def _ray_gathering(ctx, settings):
         todo = np.array([p for p in second if int(p) not in em_rows], np.int64)
         for a in range(0, len(todo), batch):
             got = yield from in_background(rows.gather_rows, todo[a:a + batch], rep,
-                                           fraction=0.2, message="bright surfaces")
+                                           _BRIGHT_CORNERS, fraction=0.2,
+                                           message="bright surfaces")
             em_rows.update(zip((int(p) for p in todo[a:a + batch]), got))
         mine = np.isin(h.element_patch, second)
         corner_b = np.where(mine[:, None, None], B[ev], 0.0) * valid
@@ -2224,8 +2275,10 @@ def _ray_gathering(ctx, settings):
 #: A surface (an input face's side) shoots its first bounce analytically in ray gathering when
 #: its mean radiance after the direct light is this many times the lit surfaces' mean …
 _BRIGHT = 10.0
-#: … the brightest first, up to this many patches.
+#: … the brightest first, up to this many patches; their rows carry coefficients on each
+#: element's corners (:meth:`_Rows._far_field`), as a hot spot's visible part is not its mean.
 _BRIGHT_PATCHES = 256
+_BRIGHT_CORNERS = True
 
 
 def _bright_patches(h, light, w, factor=None, cap=_BRIGHT_PATCHES):

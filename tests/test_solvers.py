@@ -276,6 +276,60 @@ def test_ray_gathering_averages_a_few_rays_noise_over_neighbours_but_not_the_def
     assert error(default, default_plain) < 5e-3
 
 
+def test_ray_gathering_sees_the_ceiling_over_a_two_sided_lamp_as_open_and_its_hot_spot_by_corner(
+        monkeypatch):
+    # The boxes' lamp hangs 10 cm under the ceiling and emits from both sides: the ceiling
+    # right above it is a hot spot. (1) Its rays mostly meet the lamp's back, which is a light
+    # seen from there, not the inside of an enclosure: it is open (measured 0.44 for its centre
+    # corner before, which hid the hot spot's brightest corner from every gather ray). (2) The
+    # hot spot shoots its first bounce with analytic rows whose entries carry coefficients on
+    # the element's corners: where a floor corner sees three of an element's corners and the
+    # lamp hides the fourth, that one takes a share well under the ¼ an element's mean gives it
+    # (measured 0.04). On the bench's boxes, ray gathering at 64 samples: 2.14 % → 1.55 % off
+    # Cycles.
+    from radiosity_baker.core import solver
+    got = {}
+    openness = solver._Rows.ray_openness
+
+    def spy(rows, receivers, rays, seed_salt=17):
+        out = openness(rows, receivers, rays, seed_salt)
+        got.update(rows=rows, receivers=receivers, open=out[0])
+        return out
+
+    monkeypatch.setattr(solver._Rows, "ray_openness", spy)
+    scene = ds.to_scene(*ds.shadow_room(6, 6))
+    bake_scene(scene, BakeSettings(solver="RAY_GATHER", side_output="FRONT"))
+    rows = got["rows"]
+    h = rows.h
+    p, n = h.receiver_position[got["receivers"]], h.receiver_normal[got["receivers"]]
+    above = (np.abs(p[:, :2] - 1.5).max(axis=1) < 0.13) & (p[:, 2] > 2.39) & (n[:, 2] < -0.5)
+    assert above.sum() >= 9 and (got["open"][above] > 0.5).all(), got["open"][above]
+
+    # A floor corner and an element of the hot spot of which it sees three corners, the lamp
+    # hiding the fourth (the one nearer the lamp's axis).
+    bright = rows.saved["ray_gather"]["secondary"]
+    elements = np.flatnonzero(np.isin(h.element_patch, bright) & (h.element_nverts == 4))
+    floor = np.flatnonzero((h.receiver_position[:, 2] < 1e-6) & (h.receiver_normal[:, 2] > 0.5))
+    corners = h.receiver_position[h.element_vertices[elements]]                 # (e, 4, 3)
+    inside = corners + 0.02 * (corners.mean(axis=1, keepdims=True) - corners)
+    found = None
+    for r in floor[::7]:
+        org = np.repeat(rows.r_origin[[r]], 4 * len(elements), axis=0)
+        seen = rows.caster.visible(org, rows._pull_back(org, inside.reshape(-1, 3)))
+        seen = seen.reshape(-1, 4)
+        one = np.flatnonzero(seen.sum(axis=1) == 3)
+        if len(one):
+            found = r, elements[one[0]], int(np.flatnonzero(~seen[one[0]])[0])
+            break
+    assert found is not None
+    r, element, k = found
+    row = rows.gather_rows(np.array([h.element_patch[element]]), np.array([r]), True)[0]
+    assert len(row[0]) == 0 and element in row[4]          # entries on the corners only
+    coef = row[5].reshape(-1, 4)[list(row[4]).index(element)]
+    print(f"hidden corner's share {coef[k] / coef.sum():.3f} of {coef.sum():.5f}")
+    assert coef.sum() > 0 and coef[k] < 0.21 * coef.sum()
+
+
 def test_ray_gathering_hits_elements_in_their_own_scene_as_the_quadtree_finds_them(monkeypatch):
     # The gather rays are cast at a scene of the elements' own triangles where a face has
     # several: a hit names its element and (from Embree's barycentrics) its weights, with no
