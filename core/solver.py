@@ -533,7 +533,9 @@ class _Rows:
         rr = r_idx[pair]
         base = stratified_unit_square(k, rng)
         uv = _wrapped(base[None] + rng.random((n, 1, 2)))
-        pts = sample_polygons(self.element_polygon[elem], h.element_nverts[elem] == 4, uv)
+        # The samples' corner weights (sample_polygons' own), kept for ``corners``.
+        b = sample_weights(h.element_nverts[elem] == 4, uv)                    # (n, k, 4)
+        pts = b @ self.element_polygon[elem]
         ns = n_s[s_loc[pair]]
         org = np.repeat(self.r_origin[rr], k, axis=0)
         tgt = self._pull_back(org, pts.reshape(-1, 3))
@@ -546,7 +548,6 @@ class _Rows:
         out = (seen.reshape(n, k).sum(axis=1), np.full(n, float(k)),
                (w * seen).reshape(n, k).sum(axis=1), w.reshape(n, k).sum(axis=1))
         if corners:
-            b = sample_weights(h.element_nverts[elem] == 4, uv)                # (n, k, 4)
             out += (np.einsum("nk,nkc->nc", (w * seen).reshape(n, k), b),)
         return out
 
@@ -2185,9 +2186,8 @@ def _ray_gathering(ctx, settings):
     if len(second):
         todo = np.array([p for p in second if int(p) not in em_rows], np.int64)
         for a in range(0, len(todo), batch):
-            got = yield from in_background(rows.gather_rows, todo[a:a + batch], rep,
-                                           _BRIGHT_CORNERS, fraction=0.2,
-                                           message="bright surfaces")
+            got = yield from in_background(rows.gather_rows, todo[a:a + batch], rep, True,
+                                           fraction=0.2, message="bright surfaces")
             em_rows.update(zip((int(p) for p in todo[a:a + batch]), got))
         mine = np.isin(h.element_patch, second)
         corner_b = np.where(mine[:, None, None], B[ev], 0.0) * valid
@@ -2278,7 +2278,6 @@ _BRIGHT = 10.0
 #: … the brightest first, up to this many patches; their rows carry coefficients on each
 #: element's corners (:meth:`_Rows._far_field`), as a hot spot's visible part is not its mean.
 _BRIGHT_PATCHES = 256
-_BRIGHT_CORNERS = True
 
 
 def _bright_patches(h, light, w, factor=None, cap=_BRIGHT_PATCHES):
