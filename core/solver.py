@@ -2003,6 +2003,15 @@ def _smoothed(smoothing, x):
         / total[:, None]
 
 
+def _faces_scene(h, receivers, eps):
+    """(n,) bool: part of the scene's bounding box lies in front of each receiver's plane
+    (farther than ``eps``) — something might be seen from there."""
+    lo, hi = h.receiver_position.min(axis=0), h.receiver_position.max(axis=0)
+    n = h.receiver_normal[receivers]
+    far = np.maximum(n * lo, n * hi).sum(axis=1)      # the box corner farthest along n
+    return far - np.einsum("ij,ij->i", n, h.receiver_position[receivers]) > eps
+
+
 def receiver_clusters(h):
     """Receivers that share a position (within 10⁻⁶ of the scene) and a normal.
 
@@ -2116,16 +2125,30 @@ def _ray_gathering(ctx, settings):
         got = [em_rows[int(p)] for p in emitters]
         inc_em = (yield from in_background(_incident, got, corner_em, w, reachable, ev, R,
                                            fraction=0.2, message="emitters"))[rep][cluster]
+    geo = None
+    if "table" not in saved or "secondary" not in saved:
+        # The first bounce by the geometry's light, not the colours: unit powers, unit emission,
+        # no albedo (a relight keeps what it chose).
+        geo = np.zeros(R) if ctx.unit_direct is None else np.asarray(ctx.unit_direct) / np.pi
+        if len(emitters):
+            unit = np.where(h.patch_emission[h.element_patch] > 0, 1.0, 0.0)[:, None, :] * valid
+            geo = geo + _incident([em_rows[int(p)] for p in emitters], unit, w, reachable, ev,
+                                  R)[rep][cluster] @ LUMINANCE
     if "table" not in saved:
         n_rays = _GATHER_RAYS_PER_SAMPLE * int(settings.visibility_samples)
         openness, hits, lands = yield from in_background(rows.ray_openness, rep, _OPENNESS_RAYS,
                                                   fraction=0.2, message="casting gather rays")
         # Enclosed: most rays meet backs (under a block, inside a closed object; from in there the
-        # floor under the block is a front, so "any front" would leak light in through it).
-        live = (openness > 0.5)[cluster]
-        # Receivers whose probes all left the scene (a wall's outer side, a floor's underside)
-        # have nothing to gather: no table rows for them.
-        gatherers = np.flatnonzero(hits > 0)
+        # floor under the block is a front, so "any front" would leak light in through it) — and
+        # no light reaches it straight from a lamp: the inside of an open lamp shade, whose rays
+        # meet its far side's back, is lit by its bulb.
+        live = ((openness > 0.5) | (geo[rep] > 0))[cluster]
+        # Receivers with nothing in front of them (a wall's outer side, a floor's underside: the
+        # whole scene behind their plane) have nothing to gather: no table rows for them. Not
+        # those whose probes merely all left the scene: a small bright thing in front (a lamp
+        # shade's inside, lit by its bulb, seen from the wall beside it) is missed by 16 probes
+        # at random, and its light with them.
+        gatherers = np.flatnonzero((hits > 0) | _faces_scene(h, rep, rows.eps))
         # Receivers whose light lands on something (not only on a lamp) outside an enclosure
         # (most rays meet backs: inside a closed luminaire housing, whose light nobody sees).
         saved["sends"] = ((lands > 0) & (openness > 0.25))[cluster]
@@ -2137,7 +2160,7 @@ def _ray_gathering(ctx, settings):
         contact[gatherers] = np.concatenate([p[4] for p in parts])
         reach = np.zeros(len(rep))
         reach[gatherers] = np.concatenate([p[5] for p in parts])
-        saved["smooth"] = _smoothing(h, rep, cluster, ev, w, reach / n_rays, openness > 0.5,
+        saved["smooth"] = _smoothing(h, rep, cluster, ev, w, reach / n_rays, live[rep],
                                      n_rays)
         del parts
         # Open receivers on a contact line (a block's base): the direct light where they touch.
@@ -2173,12 +2196,6 @@ def _ray_gathering(ctx, settings):
     # a few hits among a receiver's rays, noise on every wall it lights. Chosen once (a relight
     # keeps the bake's choice, and its rows: no rays).
     if "secondary" not in saved:
-        # By the geometry's light, not the colours: unit powers, unit emission, no albedo.
-        geo = np.zeros(R) if ctx.unit_direct is None else np.asarray(ctx.unit_direct) / np.pi
-        if len(emitters):
-            unit = np.where(h.patch_emission[h.element_patch] > 0, 1.0, 0.0)[:, None, :] * valid
-            geo = geo + _incident([em_rows[int(p)] for p in emitters], unit, w, reachable, ev,
-                                  R)[rep][cluster] @ LUMINANCE
         saved["secondary"] = _bright_patches(h, np.where(saved["sends"], geo, 0.0), ctx.w)
     second = saved["secondary"]
     D = np.zeros((R, 3))                  # their first-bounce radiance, which the rows carry

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import corner_radiance, relative_rmse
+from conftest import corner_radiance, luminance, relative_rmse
 import cycles_oracle
 import scenes
 
@@ -53,16 +53,17 @@ def test_light_type_matches_cycles(fresh_blend, case):
     assert err <= 0.05
 
 
-def _shaded_bulb(wall_corners, resolution):
-    """A wall beside a bulb (a sphere light, r = 5 cm) inside an open black tube shade: the
-    shade's rims cast soft shadows across the wall, and their slivers of light."""
+def _shaded_bulb(wall_corners, resolution, shade=0.0):
+    """A wall beside a bulb (a sphere light, r = 5 cm) inside an open tube shade (black, or of
+    albedo ``shade``): the shade's rims cast soft shadows across the wall, and their slivers of
+    light."""
     from radiosity_baker.core.demo_scenes import grid_quad, tube
     from radiosity_baker.operators.demo import black_world, mesh_object, new_material
 
     wall = mesh_object("Wall", *grid_quad(wall_corners, *resolution),
                        new_material("White", (0.8, 0.8, 0.8)))
     v, f = tube((0.0, 0.5), 0.16, 1.5, 1.75, segments=24, rings=2)
-    mesh_object("Shade", v, f, new_material("Black", (0.0, 0.0, 0.0)))
+    mesh_object("Shade", v, f, new_material("Shade", (shade,) * 3))
     black_world(__import__("bpy").context.scene)
     scenes.add_light("POINT", (0.0, 0.5, 1.62), energy=40.0, shadow_soft_size=0.05)
     return wall
@@ -89,6 +90,27 @@ def test_lamp_shade_penumbra_matches_cycles(fresh_blend):
     z = np.array([wall.data.vertices[l.vertex_index].co.z for l in wall.data.loops])
     band = np.abs(z - 2.029) < 0.01
     assert (ref[band].mean(axis=1) > 0.05).all() and (ours[band].mean(axis=1) > 0.05).all()
+
+
+def test_ray_gathering_sees_a_white_lamp_shade_lit_inside_by_its_bulb(fresh_blend):
+    """Ray gathering, the wall beside a bulb in a white open shade: most of the wall's light is
+    the shade's inside, 100 times brighter than the wall and 5 % of its view. 16 probe rays
+    missed it at random, and a wall corner whose probes all left the scene gathered nothing
+    (the wall came out at 62 % of Cycles); and the shade's inside, whose rays meet the far
+    side's back, counted as the inside of a closed object (94 %). Cycles at 1024 samples: its
+    bright, small shade is noise at fewer (a relative RMSE of 0.18 against 0.12)."""
+    import radiosity_baker
+
+    wall = _shaded_bulb([(0.6, 1.25, 2.8), (0.6, 1.25, 1.0), (0.6, -0.25, 1.0), (0.6, -0.25, 2.8)],
+                        (6, 7), shade=0.8)
+    radiosity_baker.bake(side_output="FRONT", solver="RAY_GATHER")
+    ours = corner_radiance(wall)
+    ref = cycles_oracle.bake_corner_radiance([wall], samples=1024)["Wall"]
+    ratio = luminance(ours).mean() / luminance(ref).mean()
+    err = relative_rmse(ours, ref)
+    print(f"white shade, ray gathering: mean {ratio:.4f} of Cycles, relative RMSE {err:.4f}")
+    assert abs(ratio - 1) < 0.05
+    assert err <= 0.15
 
 
 def test_sphere_light_across_the_horizon_matches_cycles(fresh_blend):
