@@ -2012,8 +2012,16 @@ def _faces_scene(h, receivers, eps):
     return far - np.einsum("ij,ij->i", n, h.receiver_position[receivers]) > eps
 
 
-def receiver_clusters(h):
-    """Receivers that share a position (within 10⁻⁶ of the scene) and a normal.
+#: Rounds of :func:`receiver_clusters`' split of receivers that do not see each other.
+_CLUSTER_ROUNDS = 3
+
+
+def receiver_clusters(h, caster=None, offset=0.0):
+    """Receivers that share a position (within 10⁻⁶ of the scene) and a normal — and, with
+    ``caster``, see each other: the corners of the faces on either side of a contact line (a
+    shelf standing on the floor, on the floor's vertices) are two clusters, one lit, one under
+    the shelf (each receiver sits a hair inside its own face; the segment between two of them,
+    ``offset`` off the surface, meets the shelf's side).
 
     Returns
     -------
@@ -2029,7 +2037,26 @@ def receiver_clusters(h):
     cid = np.cumsum(start) - 1
     cluster = np.empty(len(key), np.int64)
     cluster[order] = cid
-    return order[start], cluster
+    rep = order[start]
+    if caster is None:
+        return rep, cluster
+    lift = h.receiver_normal * offset
+    C = len(rep)
+    for _ in range(_CLUSTER_ROUNDS):
+        # Members that do not see their cluster's representative leave it, together: those of
+        # one old cluster form a new one (a vertex in a shelf's corner: one more round).
+        todo = np.flatnonzero(rep[cluster] != np.arange(len(cluster)))
+        org = h.receiver_point[rep[cluster[todo]]] + lift[todo]
+        apart = todo[~caster.visible(org, h.receiver_point[todo] + lift[todo])]
+        if not len(apart):
+            break
+        old, first = np.unique(cluster[apart], return_index=True)
+        fresh = np.full(C, -1)
+        fresh[old] = C + np.arange(len(old))
+        cluster[apart] = fresh[cluster[apart]]
+        rep = np.concatenate([rep, apart[first]])
+        C = len(rep)
+    return rep, cluster
 
 
 def _contact_correction(h, data):
@@ -2098,7 +2125,7 @@ def _ray_gathering(ctx, settings):
     # have) gather the same light: one of them gathers for all.
     saved = rows.saved.setdefault("ray_gather", {"rows": {}})
     if "clusters" not in saved:
-        saved["clusters"] = receiver_clusters(h)
+        saved["clusters"] = receiver_clusters(h, rows.caster, rows.offset)
     rep, cluster = saved["clusters"]
     emitters = np.flatnonzero(h.patch_emission.max(axis=1) > 0)
     emission = h.receiver_emission

@@ -354,3 +354,35 @@ def test_ray_gathering_hits_elements_in_their_own_scene_as_the_quadtree_finds_th
     monkeypatch.setattr(solver._Rows, "leaf_scene", property(lambda rows: None))
     searched = bake_scene(scene, settings).corner_radiance
     assert rel_rmse(hits, searched) < 1e-4, rel_rmse(hits, searched)      # measured 2e-6
+
+
+def test_ray_gathering_lights_the_floor_beside_a_shelf_not_under_it():
+    # The office's shelf stands on the floor's vertices (its side on x = 1.5): a floor vertex
+    # there holds the corners of faces beside the shelf and of faces under it. Ray gathering
+    # gathered once for all corners with one point and normal, from one of them — one under
+    # the shelf: the floor beside it showed black at its edge (Cycles: 0.12–0.13, the office's
+    # four worst corners). Corners that do not see each other (the shelf's side between
+    # them) gather apart.
+    specs, materials = ds.office()
+    scene = ds.to_scene(specs, materials)
+    result = bake_scene(scene, BakeSettings(solver="RAY_GATHER", side_output="FRONT"))
+    g = scene.geometry
+    floor = [k for k, s in enumerate(specs) if s.name == "Floor"][0]
+    lum = result.corner_radiance @ LUMINANCE                                   # (F, 4)
+    beside, under, next_out = [], [], []
+    for f in np.flatnonzero(g.face_object == floor):
+        idx = g.faces[f][g.faces[f] >= 0]
+        centre = g.vertices[idx].mean(axis=0)
+        for k, v in enumerate(idx):
+            x, y, _ = g.vertices[v]
+            if not 3.45 < y < 3.85:
+                continue
+            if abs(x - 1.5) < 1e-9:
+                (beside if centre[0] > 1.5 else under).append(lum[f, k])
+            elif abs(x - 1.75) < 1e-9:
+                next_out.append(lum[f, k])
+    beside, under, out = np.array(beside), np.array(under), np.mean(next_out)
+    print(f"floor at the shelf: beside {beside.round(3)}, under {under.round(3)}, 25 cm out {out:.3f}")
+    assert len(beside) >= 2 and len(under) >= 2
+    assert (beside > 0.6 * out).all()
+    assert (under < 0.1 * out).all()
