@@ -564,7 +564,8 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
         t = time.perf_counter()
         sol = yield from monotone(scaled(solve_steps(
             h, E_direct, cache.caster, settings, tol, rows=cache.rows,
-            unit_direct=cache.unit_direct.sum(axis=1)), 0.05, 0.95), hh=h)
+            unit_direct=cache.unit_direct.sum(axis=1), lights=scene.lights,
+            environment=scene.environment), 0.05, 0.95), hh=h)
         seconds["form_factors"] = sol.seconds_form_factors
         seconds["solve"] = time.perf_counter() - t - sol.seconds_form_factors
         result = _finish(full, coincident, h, sol, sol.receiver_radiance, sol.gathered, settings,
@@ -635,7 +636,10 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
 
         t = time.perf_counter()
         sol = yield from monotone(scaled(solve_steps(h, E_direct, caster, settings, tol, rows=rows,
-                                                     unit_direct=U.sum(axis=1)), 0.05, 0.9), hh=h)
+                                                     unit_direct=U.sum(axis=1),
+                                                     lights=scene.lights,
+                                                     environment=scene.environment),
+                              0.05, 0.9), hh=h)
         if rows is not None:
             new_cache = BakeCache(key, h, caster, rows, U, element_size, patch_size)
         seconds["form_factors"] = sol.seconds_form_factors

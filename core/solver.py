@@ -46,6 +46,7 @@ from .hemicube import hemicube_cells, local_frames
 from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons, sample_weights,
                          stratified_unit_square, sub_templates)
 from .hierarchy import bilinear_weights, clamped_barycentrics
+from .lights import direct_irradiance as lights_irradiance, light_irradiance
 from .raycast import RayCaster
 from .tolerances import TOLERANCES
 
@@ -642,7 +643,7 @@ class _Rows:
         col : (n,) int32 — the receiver (an element corner) whose radiance an entry gathers
         val : (n,) float32 — its weight
         contact : (chunk,) int32 — each receiver's rays that met another surface where they
-            start, inside one of its elements (see :meth:`contact_gather`)
+            start, in one of its elements (see :meth:`contact_gather`)
         reach : (chunk,) float64 — Σ 1/t over each receiver's hits (t the hit's distance)
 
         ``live`` (R,) bool: corners light can reach. A hit spreads its weight over the corners of
@@ -737,29 +738,15 @@ class _Rows:
                               lw * (total / np.where(live_total > 0, live_total, 1.0))[:, None], w)
         return out
 
-    def _off_edges(self, element, points):
-        """(k,) bool: ``points`` on side-0 ``element`` s lie inside them, not on their edges
-        (farther than :data:`_CONTACT_EDGE` × the element's size from every edge)."""
-        h = self.h
-        poly = self.element_polygon[element]                                # (k, 4, 3)
-        b = np.roll(poly, -1, axis=1)
-        tri = h.element_nverts[element] == 3
-        b[tri, 2] = poly[tri, 0]
-        d = b - poly
-        s = np.clip(np.einsum("kmj,kmj->km", points[:, None, :] - poly, d)
-                    / np.maximum(np.einsum("kmj,kmj->km", d, d), 1e-300), 0.0, 1.0)
-        gap = np.linalg.norm(points[:, None, :] - (poly + s[..., None] * d), axis=2)
-        gap[tri, 3] = np.inf
-        return gap.min(axis=1) > _CONTACT_EDGE * np.sqrt(h.element_area[element])
-
-    def _contact_count(self, org, dirs, hit, t, element, n, k):
-        """(k,) int32: of each receiver's ``n`` rays (rays ``org`` + t·``dirs``, hits as
-        :meth:`_hit_corners` gives them), those that meet another surface right where they
-        start, inside one of its elements — a block's base on the floor, whose elements have no
-        corners along it."""
+    def _contact_count(self, hit, t, element, n, k):
+        """(k,) int32: of each receiver's ``n`` rays (hits as :meth:`_hit_corners` gives them),
+        those that meet another surface right where they start, in one of its elements — a
+        block's base on the floor. Inside the floor's elements (no corners along the base) and
+        on their edges alike: where an edge runs along the base, its corners there are shared
+        with the elements under the block, and their light (a point on the base line, its
+        shadow rays grazing the block's side) is not the lit floor's beside it."""
         near = np.flatnonzero((t < _CONTACT_REACH * self.h.diagonal) & (element >= 0))
-        inside = self._off_edges(element[near], org[hit[near]] + dirs[hit[near]] * t[near, None])
-        return np.bincount(hit[near[inside]] // n, minlength=k).astype(np.int32)
+        return np.bincount(hit[near] // n, minlength=k).astype(np.int32)
 
     def _emitter_direct(self, pts, normal, emitters, rng):
         """(k, p): the direct light of each of ``emitters`` at points ``pts`` (k, 3) facing
@@ -797,7 +784,7 @@ class _Rows:
         dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
         org = np.repeat(self.r_origin[rr], n, axis=0)
         hit, t, face, side, element, col, wts = self._hit_corners(org, dirs)
-        contact = self._contact_count(org, dirs, hit, t, element, n, len(rr))
+        contact = self._contact_count(hit, t, element, n, len(rr))
         mine = hit // n                                   # the hits' rows in the chunk
         # Σ 1/t over each receiver's hits (its rays' harmonic mean distance: see _smoothing).
         reach = np.bincount(mine, 1.0 / np.maximum(t, 1e-9 * self.h.diagonal),
@@ -828,7 +815,7 @@ class _Rows:
         return (row[start].astype(np.int32), start, (key % R).astype(np.int32),
                 (sums / n).astype(np.float32), contact, reach)
 
-    def contact_gather(self, positions, receivers, emitters, live):
+    def contact_gather(self, positions, receivers, emitters, live, lights=None, environment=None):
         """The colour-free part of :func:`_contact_correction` for ``receivers`` (n,) on contact
         lines (at ``positions`` in the clusters' representatives): each casts
         :data:`_CONTACT_RAYS` cosine-weighted rays, and those that hit within
@@ -840,7 +827,10 @@ class _Rows:
         Returns a dict of arrays: ``positions`` (n,); ``near_row`` (m,): the receiver of each
         near hit; ``near_col`` / ``near_wts`` (m, 4): the corners and weights of the element it
         lands in; ``near_direct`` (m, p): the direct light of each of ``emitters`` there, per
-        unit emission; ``corners`` (u,), ``corner_direct`` (u, p): the same at those corners.
+        unit emission; ``corners`` (u,), ``corner_direct`` (u, p): the same at those corners;
+        with Blender ``lights``, ``near_light`` (m, l) and ``corner_light`` (u, l): their
+        irradiance per unit power there (:data:`_CONTACT_LIGHT_SAMPLES` shadow rays each; the
+        world's map ``environment``, as the bake's direct light has it).
         """
         h = self.h
         n = _CONTACT_RAYS
@@ -858,7 +848,16 @@ class _Rows:
         pts = org[hit[j]] + dirs[hit[j]] * t[j, None]
         normal = h.grid.normal[face[j]] * np.where(side[j] == 1, -1.0, 1.0)[:, None]
         corners = np.unique(col[j])
-        return {"positions": np.asarray(positions, np.int64),
+        out = {}
+        if lights is not None and len(lights):
+            def unit(points, normals):
+                return lights_irradiance(lights, points, normals, self.caster, self.offset,
+                                         _CONTACT_LIGHT_SAMPLES, rng, far=10.0 * h.diagonal,
+                                         per_light=True, world_samples=_CONTACT_LIGHT_SAMPLES,
+                                         environment=environment)
+            out = {"near_light": unit(pts, normal),
+                   "corner_light": unit(self.r_point[corners], self.r_normal[corners])}
+        return {**out, "positions": np.asarray(positions, np.int64),
                 "near_row": (hit[j] // n).astype(np.int64), "near_col": col[j],
                 "near_wts": wts[j], "emitters": np.asarray(emitters),
                 "near_direct": self._emitter_direct(pts, normal, emitters, rng),
@@ -1441,7 +1440,8 @@ def escape_fractions(h, caster, offset, n=32, seed=0):
 class _Context:
     """What both solver families share: the hierarchy's weights, the initial light."""
 
-    def __init__(self, h, direct_irradiance, rows, unit_direct=None):
+    def __init__(self, h, direct_irradiance, rows, unit_direct=None, lights=None,
+                 environment=None):
         self.h = h
         self.rows = rows
         self.R = h.n_receivers
@@ -1464,6 +1464,9 @@ class _Context:
         self._reached = None                     # the reached set ambient() last measured
         #: (R,) or None: the Blender lights' irradiance per unit power (see solve_steps).
         self.unit_direct = unit_direct
+        #: The Blender lights (their powers this solve's) and the world's map, or None.
+        self.lights = lights
+        self.environment = environment
 
     def scatter(self, incident):
         """:func:`_scatter`, without the transmitted term when nothing is translucent."""
@@ -1576,7 +1579,7 @@ def form_factor_rows(h, caster, settings, tol=TOLERANCES):
 
 
 def solve_steps(h, direct_irradiance, caster, settings, tol=TOLERANCES, rows=None,
-                unit_direct=None):
+                unit_direct=None, lights=None, environment=None):
     """:func:`solve` in steps (see :mod:`radiosity_baker.core.steps`): one shooting step or
     sweep per ``next()``, each yielding its unshot fraction and a preview of the (R, 3) receiver
     radiance so far (with the ambient term); returns the :class:`Solution`.
@@ -1585,12 +1588,14 @@ def solve_steps(h, direct_irradiance, caster, settings, tol=TOLERANCES, rows=Non
     ``h`` may have other colours): what it holds is not computed again. Without it the solve
     makes its own and closes it. ``unit_direct`` (R,): the Blender lights' irradiance per unit
     power, summed over them — colour-free, it picks what ray gathering shoots analytically, so
-    that a relight (other colours, other strengths) picks what the bake did."""
+    that a relight (other colours, other strengths) picks what the bake did. ``lights``: the
+    scene's Blender lights and the world's map ``environment``, for ray gathering's direct light
+    on contact lines."""
     own = rows is None
     if own:
         rows = form_factor_rows(h, caster, settings, tol)
     rows.reset_counts()
-    ctx = _Context(h, direct_irradiance, rows, unit_direct)
+    ctx = _Context(h, direct_irradiance, rows, unit_direct, lights, environment)
     method = choose_solver(h, settings)
     try:
         if method == "PROGRESSIVE":
@@ -1708,8 +1713,7 @@ def _progressive(ctx, settings, tol):
         k = min(settings.shots_per_step, step_cap, int((rank > 0).sum()))
         if k == 0:
             break
-        chosen = np.argpartition(-rank, k - 1)[:k]
-        chosen = chosen[np.argsort(-rank[chosen])]
+        chosen = _largest(rank, k)
         chosen = chosen[rank[chosen] > 0]
         extra = extra_all[chosen]
         # The chosen patches' elements (disjoint), and each one's overshoot (n, 1, 3).
@@ -1773,6 +1777,20 @@ def _progressive(ctx, settings, tol):
     return ctx.finish(L, gathered, power[receives].sum(axis=0), power.sum(axis=0), unshot_abs,
                       absorbed, escaped, settings, shot=shot_total, solver="PROGRESSIVE", shots=shots,
                       steps=steps)
+
+
+def _largest(values, k):
+    """The ``k`` largest of ``values`` (n,), largest first; equal values (to 12 digits) in index
+    order. A symmetric scene (a furnace) ranks many patches the same up to rounding, and the last
+    bits of a sum differ between CPUs (numpy's AVX-512 kernels add in another order): which of
+    them shoots first must not depend on the machine (the same bake everywhere). With
+    overshooting, in most orders a ρ = 0.999 furnace overshoots its answer by 5–18 % and crawls
+    back at 0.1 % a bounce (see tests/test_solvers.py)."""
+    top = float(values.max()) if len(values) else 0.0
+    q = np.round(values / top, 12) if top > 0 else values
+    kth = np.partition(q, len(q) - k)[len(q) - k]
+    cand = np.flatnonzero(q >= kth)
+    return cand[np.argsort(-q[cand], kind="stable")][:k]
 
 
 def _gathering(ctx, settings, jacobi):
@@ -1903,11 +1921,8 @@ _GATHER_RAYS_PER_SAMPLE = 16
 #: Rays per receiver cluster that tell enclosed receivers (no ray reaches a front) from open ones.
 _OPENNESS_RAYS = 16
 #: Contact lines (a block standing on the floor): a receiver whose gather rays meet another
-#: surface within this share of the diagonal of where they start, inside one of its elements, …
+#: surface within this share of the diagonal of where they start, in one of its elements, …
 _CONTACT_REACH = 1e-3
-#: … (farther than this share of the element's size from its edges; on an edge, as where two
-#: walls meet, the neighbour's corners lie along the line and show it) …
-_CONTACT_EDGE = 0.05
 #: … for more than this share of its rays, is corrected by :func:`_contact_correction`:
 _CONTACT_SHARE = 0.05
 #: with this many rays; those that hit within this share of the diagonal …
@@ -2059,14 +2074,15 @@ def receiver_clusters(h, caster=None, offset=0.0):
     return rep, cluster
 
 
-def _contact_correction(h, data):
+def _contact_correction(h, data, lights=None):
     """(n, 3) what the receivers on contact lines (:meth:`_Rows.contact_gather` ``data``) add
     to the radiance the solve gave them: for each ray that lands near (the floor right at a
     block's base), their albedo × (the emitters' direct light there, reflected by the surface it
     hits, less what the interpolation of that element's corners gave) / the rays. The solve's
     own answer carries everything else, its far field and the light of bright surfaces (a few
-    contact rays meeting a lamp shade's inside would be noise). Before their albedo: incident
-    light, radiance units."""
+    contact rays meeting a lamp shade's inside would be noise). The Blender ``lights`` likewise,
+    where ``data`` has their unit irradiance (at their powers now: a relight's). Before their
+    albedo: incident light, radiance units."""
     n = len(data["positions"])
     col, wts = data["near_col"], data["near_wts"]
     if not len(col):
@@ -2074,9 +2090,14 @@ def _contact_correction(h, data):
     Le = h.patch_emission[data["emitters"]]
     corner = np.zeros((h.n_receivers, 3))
     uc = data["corners"]
-    corner[uc] = h.receiver_rho[uc] * (data["corner_direct"] @ Le)
+    near = data["near_direct"] @ Le
+    at_corner = data["corner_direct"] @ Le
+    if "near_light" in data and lights is not None:
+        near = near + light_irradiance(data["near_light"], lights) / np.pi
+        at_corner = at_corner + light_irradiance(data["corner_light"], lights) / np.pi
+    corner[uc] = h.receiver_rho[uc] * at_corner
     w = wts[:, :, None]
-    exact = (w * h.receiver_rho[col]).sum(axis=1) * (data["near_direct"] @ Le)
+    exact = (w * h.receiver_rho[col]).sum(axis=1) * near
     delta = exact - (w * corner[col]).sum(axis=1)
     per = np.stack([np.bincount(data["near_row"], delta[:, c], minlength=n) for c in range(3)],
                    axis=1) / _CONTACT_RAYS
@@ -2109,9 +2130,10 @@ def _ray_gathering(ctx, settings):
        excluded: step 1 carried it), each answer extrapolated to the series' limit
        (:func:`_extrapolated`), until the residual (the unshot power) or the extrapolated
        answer's change in a sweep falls below ``settings.unshot_threshold``.
-    4. Receivers on contact lines — whose rays meet another surface where they start, inside
-       one of its elements (a block's base on the floor) — get the emitters' direct light at the
-       very points their near rays hit, not the interpolation of corners centimetres away
+    4. Receivers on contact lines — whose rays meet another surface where they start (a
+       block's base on the floor) — get the emitters' and the Blender lights' direct light at
+       the very points their near rays hit, not the interpolation of corners centimetres away
+       or of corners on the base line, which the floor under the block shares
        (:func:`_contact_correction`); the table's answer keeps the rest.
     5. At a few rays a receiver, its gathered light (not the emitters' direct light) is
        averaged with its neighbours' within a radius that shrinks with the rays and with the
@@ -2196,10 +2218,13 @@ def _ray_gathering(ctx, settings):
                              & live[rep[gatherers]]]
         if len(touching) and not ctx.translucent and not table_emission.any() \
                 and len(emitters) <= _CONTACT_EMITTERS:
-            touching = _within_contact_budget(touching, contact[touching], len(emitters))
+            lights = ctx.lights if ctx.lights is not None and len(ctx.lights) else None
+            touching = _within_contact_budget(touching, contact[touching], len(emitters)
+                                              + (0 if lights is None else len(lights)))
             saved["contact"] = yield from in_background(
-                rows.contact_gather, touching, rep[touching], emitters, live, fraction=0.45,
-                message="contact lines")
+                rows.contact_gather, touching, rep[touching], emitters, live, lights,
+                ctx.environment,
+                fraction=0.45, message="contact lines")
         yield Step(0.5, f"{sum(len(p[3]) for p in saved['table']) / 1e6:.1f} M form factors from "
                    f"{len(gatherers) * n_rays / 1e6:.0f} M rays",
                    preview=lambda: np.maximum(ctx.L0, 0.0))
@@ -2310,7 +2335,7 @@ def _ray_gathering(ctx, settings):
         members = np.flatnonzero(mine[cluster] >= 0)
         final = final.copy()
         final[members] += h.receiver_rho[members] * \
-            _contact_correction(h, contact)[mine[cluster[members]]]
+            _contact_correction(h, contact, ctx.lights)[mine[cluster[members]]]
     return ctx.finish(final, gathers, amb_power, ctx.rw @ res, unshot_abs,
                       absorbed, escaped, settings, shot=shot, solver="RAY_GATHER",
                       shots=len(emitters), steps=sweeps)

@@ -113,6 +113,47 @@ def test_ray_gathering_sees_a_white_lamp_shade_lit_inside_by_its_bulb(fresh_blen
     assert err <= 0.15
 
 
+def test_ray_gathering_lights_a_blocks_base_from_the_lit_floor_beside_it(fresh_blend):
+    """Ray gathering, a block on the floor under a point light: the floor's elements, split
+    finer where the light changes, have an edge along the block's lit sides, and its corners
+    are shared with the floor under the block — a point on the base line, whose shadow rays
+    graze the block's side, lit by nothing. The block's base gathered the floor beside it from
+    those corners and came out at half of Cycles along them (the base row at 80 %); its
+    contact rays take the lamp's light where they land on the floor (the row at 97 %)."""
+    import radiosity_baker
+    from radiosity_baker.core.demo_scenes import box_mesh, grid_quad
+    from radiosity_baker.operators.demo import black_world, mesh_object, new_material
+
+    white = new_material("White", (0.8, 0.8, 0.8))
+    mesh_object("Floor", *grid_quad([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], 5, 5), white)
+    spec = box_mesh("Block", (-0.25, -0.25, 0.0), (0.25, 0.25, 0.5), None, resolution=6,
+                    open_bottom=True)
+    block = mesh_object("Block", spec.vertices, spec.faces, white)
+    black_world(__import__("bpy").context.scene)
+    scenes.add_light("POINT", (0.6, 0.6, 1.2), energy=40.0, shadow_soft_size=0.05)
+    radiosity_baker.bake(side_output="FRONT", solver="RAY_GATHER")
+    ours = corner_radiance(block)
+    ref = cycles_oracle.bake_corner_radiance([block], samples=256)["Block"]
+    co = np.array([block.data.vertices[l.vertex_index].co[:] for l in block.data.loops])
+    normal = np.array([block.data.polygons[p].normal[:] for p in range(len(block.data.polygons))])
+    loop_normal = np.zeros((len(block.data.loops), 3))
+    for p in block.data.polygons:
+        loop_normal[list(p.loop_indices)] = normal[p.index]
+    base = np.abs(co[:, 2]) < 1e-6
+    # The lit sides (+x, +y), between their edges: lit by the lamp and by the floor beside.
+    along = np.where(loop_normal[:, 0] > 0.5, co[:, 1], co[:, 0])
+    lit = base & ((loop_normal[:, 0] > 0.5) | (loop_normal[:, 1] > 0.5)) & (np.abs(along) < 0.2)
+    row = luminance(ours[base]).mean() / luminance(ref[base]).mean()
+    sides = luminance(ours[lit]) / luminance(ref[lit])
+    err = relative_rmse(ours, ref)
+    print(f"block's base: row {row:.4f} of Cycles, lit sides {np.round(sides, 3)}; "
+          f"relative RMSE {err:.4f}")
+    assert lit.sum() >= 4
+    assert abs(row - 1) < 0.08
+    assert (np.abs(sides - 1) < 0.1).all()
+    assert err <= 0.04
+
+
 def test_sphere_light_across_the_horizon_matches_cycles(fresh_blend):
     """A vertical face just under a bulb (a lamp's pole): the sphere light's centre is below the
     face's horizon, its top above — lit by that top, as in Cycles (it was black)."""
