@@ -1652,6 +1652,10 @@ def _progressive(ctx, settings, tol):
     corner_unshot = h.patch_emission[h.element_patch][:, None, :] + ctx.reflected[ev]
     corner_unshot *= valid
     patch_order, patch_start = rows.patch_order, rows.patch_start
+    # Equal ranks shoot in this fixed order (:func:`_largest`): the faces shuffled, each face's
+    # front before its back (a two-sided lamp's sides shoot the same power).
+    shuffled = 2 * np.random.default_rng(0).permutation(h.n_patches // 2)
+    ties = np.concatenate([shuffled, shuffled + 1])
     patch_albedo = np.zeros((h.n_patches, 3))
     patch_albedo[h.element_patch] = ctx.albedo[ev[:, 0]]
 
@@ -1713,7 +1717,7 @@ def _progressive(ctx, settings, tol):
         k = min(settings.shots_per_step, step_cap, int((rank > 0).sum()))
         if k == 0:
             break
-        chosen = _largest(rank, k)
+        chosen = _largest(rank, k, ties)
         chosen = chosen[rank[chosen] > 0]
         extra = extra_all[chosen]
         # The chosen patches' elements (disjoint), and each one's overshoot (n, 1, 3).
@@ -1779,18 +1783,20 @@ def _progressive(ctx, settings, tol):
                       steps=steps)
 
 
-def _largest(values, k):
-    """The ``k`` largest of ``values`` (n,), largest first; equal values (to 12 digits) in index
-    order. A symmetric scene (a furnace) ranks many patches the same up to rounding, and the last
-    bits of a sum differ between CPUs (numpy's AVX-512 kernels add in another order): which of
-    them shoots first must not depend on the machine (the same bake everywhere). With
-    overshooting, in most orders a ρ = 0.999 furnace overshoots its answer by 5–18 % and crawls
-    back at 0.1 % a bounce (see tests/test_solvers.py)."""
+def _largest(values, k, ties):
+    """The ``k`` largest of ``values`` (n,), largest first; equal values (to 12 digits) in the
+    order of ``ties`` (n,), a fixed order of the indices. A symmetric scene (a furnace) ranks
+    many patches the same up to rounding, and the last bits of a sum differ between CPUs
+    (numpy's AVX-512 kernels add in another order): which of them shoots first must not depend
+    on the machine (the same bake everywhere). Shuffled, not in index order: index order shoots
+    one wall's patches after another, and a furnace stopped early shows it (one wall at 2.4 for
+    2.0). With overshooting, in most orders a ρ = 0.999 furnace overshoots its answer by 5–18 %
+    and crawls back at 0.1 % a bounce (see tests/test_solvers.py)."""
     top = float(values.max()) if len(values) else 0.0
     q = np.round(values / top, 12) if top > 0 else values
     kth = np.partition(q, len(q) - k)[len(q) - k]
     cand = np.flatnonzero(q >= kth)
-    return cand[np.argsort(-q[cand], kind="stable")][:k]
+    return cand[np.lexsort((ties[cand], -q[cand]))][:k]
 
 
 def _gathering(ctx, settings, jacobi):

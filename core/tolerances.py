@@ -44,9 +44,10 @@ class Tolerances:
     #: Strict mode: a receiver's form factors may sum to this much above 1. Why: the far field
     #: first casts one shadow ray per shooter element and adds rays only where they disagree, so a
     #: partly hidden element that the first ray saw counts as fully visible (measured: up to
-    #: 0.9 % over 1 with a cube standing inside a furnace box, 2.1 % with two interpenetrating
-    #: cubes); an empty room sums to 1 within 1e-7.
-    row_sum_slack: float = 0.05
+    #: 0.9 % over 1 with a cube standing inside a furnace box, 3.7–6.2 % with two
+    #: interpenetrating cubes, on a face's inside within the other cube, as the order the rows
+    #: are computed in — their random streams — changes); an empty room sums to 1 within 1e-7.
+    row_sum_slack: float = 0.1
 
 
 TOLERANCES = Tolerances()

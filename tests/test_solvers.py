@@ -40,7 +40,7 @@ def test_furnace_within_a_thousandth(solver, rho):
     "known defect: overshooting overshoots a rho = 0.999 furnace by 5-18 % in most shooting "
     "orders (the ambient overshoot is clamped at zero, so nothing speeds the way back) and "
     "stops at the shot limit; it passed in one order, which equal ranks took on CPUs without "
-    "AVX-512 and no longer take now that ties go in patch order"))
+    "AVX-512 and no longer take now that they go in one fixed order on every CPU"))
 def test_furnace_at_0999_overshooting_converges_within_bounded_shots():
     # ρ = 0.999: the answer is 1000 Le, built over thousands of bounces. Overshooting should
     # reach it within 1 % in at most 12 shots per patch, with the ambient term off (so the

@@ -447,7 +447,8 @@ def test_furnace_holds_around_overlapping_and_non_manifold_geometry(name, extra,
                                          ("t_of_three_quads_on_one_edge", T_OF_THREE)])
 def test_strict_invariants_hold_in_the_furnace_around(name, extra):
     # The same furnaces in strict mode (the solver asserts inside): no receiver's form factors
-    # may sum above 1 + Tolerances.row_sum_slack (measured 1.021 around interpenetrating cubes),
+    # may sum above 1 + Tolerances.row_sum_slack (measured 1.037–1.062 around interpenetrating
+    # cubes, with four orders of shooting equal patches),
     # no negative or non-finite light. Progressive solver: the one that checks the row sums.
     result = bake_scene(furnace(extra), BakeSettings(strict=True, solver="PROGRESSIVE", **LIMITS))
     assert_finite(result)
