@@ -299,6 +299,9 @@ class _Rows:
         self.r_origin = h.receiver_point + h.receiver_normal * self.offset
         self.r_ndotp = np.einsum("ij,ij->i", h.receiver_normal, h.receiver_point)
         self.element_polygon = h.receiver_position[h.element_vertices]       # (E, 4, 3)
+        #: (R,) bool: receivers at their surface point, not inset (inside a face, elements all
+        #: around them).
+        self.uninset = (h.receiver_point == h.receiver_position).all(axis=1)
         self.patch_order = np.argsort(h.element_patch, kind="stable")
         self.patch_start = np.searchsorted(h.element_patch[self.patch_order],
                                            np.arange(h.n_patches + 1))
@@ -738,15 +741,36 @@ class _Rows:
                               lw * (total / np.where(live_total > 0, live_total, 1.0))[:, None], w)
         return out
 
-    def _contact_count(self, hit, t, element, n, k):
-        """(k,) int32: of each receiver's ``n`` rays (hits as :meth:`_hit_corners` gives them),
-        those that meet another surface right where they start, in one of its elements — a
-        block's base on the floor. Inside the floor's elements (no corners along the base) and
-        on their edges alike: where an edge runs along the base, its corners there are shared
-        with the elements under the block, and their light (a point on the base line, its
-        shadow rays grazing the block's side) is not the lit floor's beside it."""
+    def _off_edges(self, element, points):
+        """(k,) bool: ``points`` on side-0 ``element`` s lie inside them, not on their edges
+        (farther than :data:`_CONTACT_EDGE` × the element's size from every edge)."""
+        h = self.h
+        poly = self.element_polygon[element]                                # (k, 4, 3)
+        b = np.roll(poly, -1, axis=1)
+        tri = h.element_nverts[element] == 3
+        b[tri, 2] = poly[tri, 0]
+        d = b - poly
+        s = np.clip(np.einsum("kmj,kmj->km", points[:, None, :] - poly, d)
+                    / np.maximum(np.einsum("kmj,kmj->km", d, d), 1e-300), 0.0, 1.0)
+        gap = np.linalg.norm(points[:, None, :] - (poly + s[..., None] * d), axis=2)
+        gap[tri, 3] = np.inf
+        return gap.min(axis=1) > _CONTACT_EDGE * np.sqrt(h.element_area[element])
+
+    def _contact_count(self, org, dirs, hit, t, element, col, wts, n, k):
+        """(k,) int32: of each receiver's ``n`` rays (rays ``org`` + t·``dirs``, hits as
+        :meth:`_hit_corners` gives them), those that meet another surface right where they
+        start, in one of its elements — a block's base on the floor: inside the element (no
+        corners along the base), or near a corner inside its face (not inset: the elements
+        around it on every side) — where an edge of the floor's elements runs along the base,
+        its corners there are shared with the floor under the block, and their light (a point
+        on the base line, its shadow rays grazing the block's side) is not the lit floor's
+        beside it. Not near a face's own edge, as where two walls meet: its corners, inset into
+        their face, show the light along the line."""
         near = np.flatnonzero((t < _CONTACT_REACH * self.h.diagonal) & (element >= 0))
-        return np.bincount(hit[near] // n, minlength=k).astype(np.int32)
+        inside = self._off_edges(element[near], org[hit[near]] + dirs[hit[near]] * t[near, None])
+        c = col[near]
+        shared = ((c >= 0) & self.uninset[np.maximum(c, 0)] & (wts[near] > 0.25)).any(axis=1)
+        return np.bincount(hit[near[inside | shared]] // n, minlength=k).astype(np.int32)
 
     def _emitter_direct(self, pts, normal, emitters, rng):
         """(k, p): the direct light of each of ``emitters`` at points ``pts`` (k, 3) facing
@@ -784,7 +808,7 @@ class _Rows:
         dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
         org = np.repeat(self.r_origin[rr], n, axis=0)
         hit, t, face, side, element, col, wts = self._hit_corners(org, dirs)
-        contact = self._contact_count(hit, t, element, n, len(rr))
+        contact = self._contact_count(org, dirs, hit, t, element, col, wts, n, len(rr))
         mine = hit // n                                   # the hits' rows in the chunk
         # Σ 1/t over each receiver's hits (its rays' harmonic mean distance: see _smoothing).
         reach = np.bincount(mine, 1.0 / np.maximum(t, 1e-9 * self.h.diagonal),
@@ -1929,6 +1953,9 @@ _OPENNESS_RAYS = 16
 #: Contact lines (a block standing on the floor): a receiver whose gather rays meet another
 #: surface within this share of the diagonal of where they start, in one of its elements, …
 _CONTACT_REACH = 1e-3
+#: … (farther than this share of the element's size from its edges, or near a corner that is
+#: not inset: see :meth:`_Rows._contact_count`) …
+_CONTACT_EDGE = 0.05
 #: … for more than this share of its rays, is corrected by :func:`_contact_correction`:
 _CONTACT_SHARE = 0.05
 #: with this many rays; those that hit within this share of the diagonal …
