@@ -1488,8 +1488,9 @@ class _Context:
         self._reached = None                     # the reached set ambient() last measured
         #: (R,) or None: the Blender lights' irradiance per unit power (see solve_steps).
         self.unit_direct = unit_direct
-        #: The Blender lights (their powers this solve's) and the world's map, or None.
-        self.lights = lights
+        #: The Blender lights (their powers this solve's), None when there are none; the
+        #: world's map.
+        self.lights = lights if lights is not None and len(lights) else None
         self.environment = environment
 
     def scatter(self, incident):
@@ -1816,8 +1817,7 @@ def _largest(values, k, ties):
     one wall's patches after another, and a furnace stopped early shows it (one wall at 2.4 for
     2.0). With overshooting, in most orders a ρ = 0.999 furnace overshoots its answer by 5–18 %
     and crawls back at 0.1 % a bounce (see tests/test_solvers.py)."""
-    top = float(values.max()) if len(values) else 0.0
-    q = np.round(values / top, 12) if top > 0 else values
+    q = np.round(values / values.max(), 12)          # (the caller's k ≥ 1: a value > 0)
     kth = np.partition(q, len(q) - k)[len(q) - k]
     cand = np.flatnonzero(q >= kth)
     return cand[np.lexsort((ties[cand], -q[cand]))][:k]
@@ -2251,13 +2251,12 @@ def _ray_gathering(ctx, settings):
                              & live[rep[gatherers]]]
         if len(touching) and not ctx.translucent and not table_emission.any() \
                 and len(emitters) <= _CONTACT_EMITTERS:
-            lights = ctx.lights if ctx.lights is not None and len(ctx.lights) else None
+            lights = ctx.lights
             touching = _within_contact_budget(touching, contact[touching], len(emitters)
                                               + (0 if lights is None else len(lights)))
             saved["contact"] = yield from in_background(
                 rows.contact_gather, touching, rep[touching], emitters, live, lights,
-                ctx.environment,
-                fraction=0.45, message="contact lines")
+                ctx.environment, fraction=0.45, message="contact lines")
         yield Step(0.5, f"{sum(len(p[3]) for p in saved['table']) / 1e6:.1f} M form factors from "
                    f"{len(gatherers) * n_rays / 1e6:.0f} M rays",
                    preview=lambda: np.maximum(ctx.L0, 0.0))

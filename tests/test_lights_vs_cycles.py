@@ -135,10 +135,9 @@ def test_ray_gathering_lights_a_blocks_base_from_the_lit_floor_beside_it(fresh_b
     ours = corner_radiance(block)
     ref = cycles_oracle.bake_corner_radiance([block], samples=256)["Block"]
     co = np.array([block.data.vertices[l.vertex_index].co[:] for l in block.data.loops])
-    normal = np.array([block.data.polygons[p].normal[:] for p in range(len(block.data.polygons))])
     loop_normal = np.zeros((len(block.data.loops), 3))
     for p in block.data.polygons:
-        loop_normal[list(p.loop_indices)] = normal[p.index]
+        loop_normal[list(p.loop_indices)] = p.normal[:]
     base = np.abs(co[:, 2]) < 1e-6
     # The lit sides (+x, +y), between their edges: lit by the lamp and by the floor beside.
     along = np.where(loop_normal[:, 0] > 0.5, co[:, 1], co[:, 0])
