@@ -386,7 +386,7 @@ class _Rows:
         """
         h = self.h
         F = len(h.grid.corners)
-        E0 = h.n_elements // 2
+        R0 = h.n_receivers // 2
         scene = self.leaf_scene
         if scene is None:
             face = self.prim_face
@@ -395,8 +395,10 @@ class _Rows:
             _, face, elem, second = scene
         cols = self._side_corners.reshape(F, 2, 4)[face]                    # (T, 2, 4)
         on = np.flatnonzero(elem >= 0)
+        # Side 1's receivers in side 0's corner order (its elements list them reversed), as the
+        # hit's weights come.
         for s in (0, 1):
-            cols[on, s] = h.element_vertices[elem[on] + s * E0]
+            cols[on, s] = h.element_vertices[elem[on]] + s * R0
         single = self.face_single[face]
         element = np.where(single, h.face_elements[face], elem)
         bilinear = (elem >= 0) & (h.element_nverts[np.maximum(elem, 0)] == 4)
@@ -680,7 +682,7 @@ class _Rows:
         at that element's corners on that side (k, 4; −1: none) and their interpolation weights
         there (k, 4)."""
         h = self.h
-        E0 = h.n_elements // 2
+        R0 = h.n_receivers // 2
         scene = self.leaf_scene
         if scene is None:
             prim, t, bu, bv = self.caster.intersect(org, dirs, barycentric=True)
@@ -716,7 +718,8 @@ class _Rows:
             lat = h.grid.hit_to_lattice(face[look], second[look], u[look], v[look], pts)
             e0, wl = h.locate(face[look], lat)
             found = e0 >= 0
-            col[look] = np.where(found[:, None], h.element_vertices[np.maximum(e0, 0) + side[look] * E0], -1)
+            col[look] = np.where(found[:, None], h.element_vertices[np.maximum(e0, 0)]
+                                 + (side[look] * R0)[:, None], -1)
             wts[look] = np.where(found[:, None], wl, 0.0)
             element[look] = e0
         return hit, t[hit], face, side, element, col, wts

@@ -371,6 +371,40 @@ def test_ray_gathering_hits_elements_in_their_own_scene_as_the_quadtree_finds_th
     assert rel_rmse(hits, searched) < 1e-4, rel_rmse(hits, searched)      # measured 2e-6
 
 
+@pytest.mark.parametrize("own_scene", [True, False])
+def test_ray_gathering_weights_a_hit_on_either_side_by_where_it_lands(monkeypatch, own_scene):
+    # A gather ray's hit spreads its weight over the corners of the element it lands in: those
+    # corners' positions, so weighted, give back the point it hit — on a face's back as on its
+    # front, in the elements' own scene and through the quadtree search. (A back's elements list
+    # their corners the other way round, and its hits' weights once went to the mirrored
+    # corners: up to 5 cm off on the Cornell floor's underside, whose elements are 3.5 cm.)
+    from radiosity_baker.core import solver
+    if not own_scene:
+        monkeypatch.setattr(solver._Rows, "leaf_scene", property(lambda rows: None))
+    made = []
+    table = solver._Rows.ray_corner_table
+
+    def spy(rows, *args, **kwargs):
+        made.append(rows)
+        return table(rows, *args, **kwargs)
+
+    monkeypatch.setattr(solver._Rows, "ray_corner_table", spy)
+    scene = ds.to_scene(ds.cornell_box(8), ds.CORNELL_MATERIALS)
+    bake_scene(scene, BakeSettings(solver="RAY_GATHER", visibility_samples=1))
+    rows = made[0]
+    assert (np.diff(rows.h.face_elements) > 1).any()          # faces of several elements
+    xy = np.random.default_rng(0).random((4000, 2)) * [0.55, -0.55]
+    for z, dz, side in ((-0.5, 1.0, 1), (0.52, -1.0, 0)):       # the floor from below, from above
+        org = np.column_stack([xy, np.full(len(xy), z)])
+        dirs = np.tile(np.array([0.0, 0.0, dz], np.float32), (len(xy), 1))
+        hit, t, face, s, element, col, wts = rows._hit_corners(org, dirs)
+        assert len(hit) == len(xy) and (s == side).all()
+        landed = org[hit] + dirs[hit] * t[:, None]
+        spread = np.einsum("kc,kcj->kj", np.where(col >= 0, wts, 0.0),
+                           rows.h.receiver_position[np.maximum(col, 0)])
+        assert np.abs(spread - landed).max() < 1e-4, np.abs(spread - landed).max()
+
+
 def test_ray_gathering_lights_the_floor_beside_a_shelf_not_under_it():
     # The office's shelf stands on the floor's vertices (its side on x = 1.5): a floor vertex
     # there holds the corners of faces beside the shelf and of faces under it. Ray gathering
