@@ -208,6 +208,17 @@ def bilinear_weights(s, t):
     return np.stack([(1 - s) * (1 - t), s * (1 - t), s * t, (1 - s) * t], axis=1)
 
 
+def bubble_weights(is_quad, w):
+    """(k,) an element's bubble function — 1 at its centre, 0 on its edges — at points with
+    corner weights ``w`` (k, 4) (bilinear on a quad, barycentric on its triangles or on a
+    triangle, the fourth 0): 16·s(1−s)·t(1−t) on a quad, (s, t) its unit square, whose mean is
+    4/9; 27·b₀b₁b₂ on a triangle (mean 9/20)."""
+    s = w[:, 1] + w[:, 2]
+    t = w[:, 2] + w[:, 3]
+    quad = 16.0 * s * (1.0 - s) * t * (1.0 - t)
+    return np.maximum(np.where(is_quad, quad, 27.0 * w[:, 0] * w[:, 1] * w[:, 2]), 0.0)
+
+
 def _leaf_lattice(grid, leaves):
     """(E0, 4, 2) int64 lattice corners of leaves (triangles repeat their first corner)."""
     s = (grid.scale >> leaves.level.astype(np.int64))

@@ -45,7 +45,7 @@ from .steps import Step, drive, in_background
 from .hemicube import hemicube_cells, local_frames
 from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons, sample_weights,
                          stratified_unit_square, sub_templates)
-from .hierarchy import bilinear_weights, clamped_barycentrics
+from .hierarchy import bilinear_weights, bubble_weights, clamped_barycentrics
 from .lights import direct_irradiance as lights_irradiance, light_irradiance
 from .raycast import RayCaster
 from .tolerances import TOLERANCES
@@ -137,6 +137,30 @@ def _sum_by_key(key, val):
     k = packed >> bits
     start = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]]))
     return k[start], np.add.reduceat(val[packed & ((1 << bits) - 1)], start)
+
+
+def _row_sums(flat, val, stride, rows, a, n):
+    """CSR (row, start, col, val / n) of the sums of ``val`` (> 0) by key ``flat`` = row ·
+    ``stride`` + column (rows in order, the first at position ``a``) over ``rows`` rows."""
+    if stride <= 32 * len(flat) / max(rows, 1):
+        # Few columns against the entries a row makes (a small scene): sum into dense
+        # (rows × columns) blocks of 2²⁰ — no sort; the same sums, added in the same order.
+        m = max(1, (1 << 20) // stride)
+        cut = np.searchsorted(flat, np.arange(0, rows + m, m) * stride)
+        keys, parts = [], []
+        for lo, hi, r0 in zip(cut[:-1], cut[1:], range(0, rows, m)):
+            f = flat[lo:hi] - r0 * stride
+            dense = np.bincount(f, val[lo:hi], minlength=m * stride)
+            k = np.flatnonzero(dense > 0)   # every value kept is > 0 (a bool scan: 5× faster than one of floats)
+            keys.append(k + r0 * stride)
+            parts.append(dense[k])
+        key, sums = np.concatenate(keys), np.concatenate(parts)
+    else:
+        key, sums = _sum_by_key(flat, val)
+    row = key // stride + a
+    start = np.flatnonzero(np.concatenate([[True], row[1:] != row[:-1]]))
+    return (row[start].astype(np.int32), start, (key % stride).astype(np.int32),
+            (sums / n).astype(np.float32))
 
 
 def _cosine_directions(uv, normals):
@@ -633,7 +657,7 @@ class _Rows:
             lands[a:a + len(rr)] = ((prim >= 0) & ~face_emits[face]).reshape(len(rr), n).mean(axis=1)
         return out, hits, lands
 
-    def ray_corner_table(self, receivers, rays, live=None, seed_salt=11):
+    def ray_corner_table(self, receivers, rays, live=None, seed_salt=11, bubble=None):
         """:meth:`ray_table` to the points the rays hit instead of whole elements: each hit
         spreads its 1/rays over the corners of the element it hits by their interpolation
         weights there, so a receiver gathers the radiance where its rays land (next to a block's
@@ -641,7 +665,8 @@ class _Rows:
 
         Returns
         -------
-        list of (row, start, col, val, contact, reach), one per chunk of receivers, in order (CSR:
+        list of (row, start, col, val, contact, reach, bubble), one per chunk of receivers, in
+        order (CSR:
         entries ``start[i]`` up to the next start belong to ``row[i]``):
         row : (k,) int32 — positions in ``receivers`` of the gathering receivers
         start : (k,) int64 — their first entries
@@ -650,6 +675,9 @@ class _Rows:
         contact : (chunk,) int32 — each receiver's rays that met another surface where they
             start, in one of its elements (see :meth:`contact_gather`)
         reach : (chunk,) float64 — Σ 1/t over each receiver's hits (t the hit's distance)
+        bubble : None, or with ``bubble`` (E,) bool (elements, side-specific: those that carry a
+            bubble, see :func:`_bubble_light`) a CSR (row, start, col, val) of the same rows'
+            hits on them: col the element, val Σ its bubble function where they land / rays
 
         ``live`` (R,) bool: corners light can reach. A hit spreads its weight over the corners of
         its element on the gathering receiver's side (when it has any): seen from the room, the
@@ -667,7 +695,7 @@ class _Rows:
         rngs = np.random.default_rng(self.settings.seed + seed_salt).spawn(len(starts))
 
         def part(a, rng):
-            return self._corner_table_part(receivers[a:a + chunk], a, n, live, rng)
+            return self._corner_table_part(receivers[a:a + chunk], a, n, live, rng, bubble)
 
         # Chunks on both threads (numpy and Embree release the GIL), each with its own stream;
         # kept as parts (concatenating would hold the table twice at the peak).
@@ -799,7 +827,47 @@ class _Rows:
             out[lit, i] = ff[lit] * seen
         return out
 
-    def _corner_table_part(self, rr, a, n, live, rng):
+    def bubble_direct(self, emitters, em_rows, rep_of, elements):
+        """The emitters' direct light at the centres of ``elements`` (k,) (side-specific) for
+        their bubbles (:func:`_bubble_light`), per unit emission: analytic form factor × the share
+        of :data:`_BUBBLE_LIGHT_SAMPLES` shadow rays that reach the patch — only for the pairs
+        whose element has a corner in the emitter's row ``em_rows[p]`` (rows to the receiver
+        clusters' representatives; ``rep_of`` (R,) each receiver's).
+
+        Returns (element, emitter, unit): (m,) positions in ``elements`` and ``emitters`` of the
+        pairs, and their direct light; None past :data:`_BUBBLE_MAX_RAYS` shadow rays."""
+        h = self.h
+        ev = h.element_vertices[elements]
+        # (representative corner, element) pairs, sorted by the corner.
+        corner = np.where(self.w[elements] > 0, rep_of[ev], -1).ravel()
+        owner = np.repeat(np.arange(len(elements)), 4)
+        keep = corner >= 0
+        corner, owner = corner[keep], owner[keep]
+        order = np.argsort(corner, kind="stable")
+        corner, owner = corner[order], owner[order]
+        start = np.searchsorted(corner, np.arange(h.n_receivers + 1))
+        pairs = []
+        for j, p in enumerate(emitters):
+            row = em_rows[int(p)]
+            recv = np.unique(np.concatenate([row[0], row[3]]).astype(np.int64))
+            lo, hi = start[recv], start[recv + 1]
+            count = hi - lo
+            idx = np.repeat(lo - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+            pairs.append(np.unique(owner[idx]))
+        if sum(len(e) for e in pairs) * _BUBBLE_LIGHT_SAMPLES > _BUBBLE_MAX_RAYS:
+            return None
+        poly = self.element_polygon[elements]
+        centre = np.where((h.element_nverts[elements] == 4)[:, None], poly.mean(axis=1),
+                          poly[:, :3].mean(axis=1))
+        normal = self.r_normal[ev[:, 0]]
+        rng = np.random.default_rng(self.settings.seed + 37)
+        unit = [self._emitter_direct(centre[e], normal[e], [p], rng)[:, 0]
+                for e, p in zip(pairs, emitters)]
+        which = np.repeat(np.arange(len(emitters)), [len(e) for e in pairs])
+        return (np.concatenate(pairs).astype(np.int64) if pairs else np.zeros(0, np.int64),
+                which, np.concatenate(unit) if unit else np.zeros(0))
+
+    def _corner_table_part(self, rr, a, n, live, rng, bubble=None):
         """One chunk of :meth:`ray_corner_table`: receivers ``rr``, the first at position ``a``."""
         h = self.h
         R = h.n_receivers
@@ -816,31 +884,22 @@ class _Rows:
         # Σ 1/t over each receiver's hits (its rays' harmonic mean distance: see _smoothing).
         reach = np.bincount(mine, 1.0 / np.maximum(t, 1e-9 * self.h.diagonal),
                             minlength=len(rr))
+        bubble_part = None
+        if bubble is not None:
+            # Each hit on an element with a bubble: the bubble's value where it lands (its
+            # corner weights as they come, before any re-spreading).
+            es = np.where(element >= 0, element + side * (h.n_elements // 2), 0)
+            on = np.flatnonzero((element >= 0) & bubble[es])
+            b = bubble_weights(h.element_nverts[element[on]] == 4, wts[on])
+            pos = b > 0
+            bubble_part = _row_sums((mine[on] * h.n_elements + es[on])[pos], b[pos],
+                                    h.n_elements, len(rr), a, n)
         if live is not None:
             wts = self._live_weights(col, wts, live[rr[mine]], live)
         keep = (col >= 0) & (wts > 0)
         # (row in the chunk, corner) → one integer, in row order
-        flat = (mine[:, None] * R + col)[keep]
-        if R <= 32 * len(flat) / max(len(rr), 1):
-            # Few corners against the entries a receiver makes (a small scene): sum into dense
-            # (rows × corners) blocks of 2²⁰ — no sort; the same sums, added in the same order.
-            m = max(1, (1 << 20) // R)
-            cut = np.searchsorted(flat, np.arange(0, len(rr) + m, m) * R)
-            keys, parts = [], []
-            w_keep = wts[keep]
-            for lo, hi, r0 in zip(cut[:-1], cut[1:], range(0, len(rr), m)):
-                f = flat[lo:hi] - r0 * R
-                dense = np.bincount(f, w_keep[lo:hi], minlength=m * R)
-                k = np.flatnonzero(dense > 0)             # every weight kept is > 0 (a bool scan: 5× faster than one of floats)
-                keys.append(k + r0 * R)
-                parts.append(dense[k])
-            key, sums = np.concatenate(keys), np.concatenate(parts)
-        else:
-            key, sums = _sum_by_key(flat, wts[keep])
-        row = key // R + a
-        start = np.flatnonzero(np.concatenate([[True], row[1:] != row[:-1]]))
-        return (row[start].astype(np.int32), start, (key % R).astype(np.int32),
-                (sums / n).astype(np.float32), contact, reach)
+        corner_part = _row_sums((mine[:, None] * R + col)[keep], wts[keep], R, len(rr), a, n)
+        return corner_part + (contact, reach, bubble_part)
 
     def contact_gather(self, positions, receivers, emitters, live, lights=None, environment=None):
         """The colour-free part of :func:`_contact_correction` for ``receivers`` (n,) on contact
@@ -866,8 +925,8 @@ class _Rows:
                       + rng.random((len(receivers), 1, 2)).astype(np.float32))
         dirs = _cosine_directions(uv, self.r_normal[receivers]).reshape(-1, 3)
         org = np.repeat(self.r_origin[receivers], n, axis=0)
-        hit, t, face, side, element, col, wts = self._hit_corners(org, dirs)
-        wts = self._live_weights(col, wts, live[receivers[hit // n]], live)
+        hit, t, face, side, element, col, raw = self._hit_corners(org, dirs)
+        wts = self._live_weights(col, raw, live[receivers[hit // n]], live)
         emits = h.receiver_emission.max(axis=1) > 0
         # (An emitter's own face: its light is its emission, not what falls on it.)
         j = np.flatnonzero((t < _CONTACT_NEAR * h.diagonal) & (element >= 0)
@@ -887,6 +946,8 @@ class _Rows:
         return {**out, "positions": np.asarray(positions, np.int64),
                 "near_row": (hit[j] // n).astype(np.int64), "near_col": col[j],
                 "near_wts": wts[j], "emitters": np.asarray(emitters),
+                "near_element": element[j] + side[j] * (h.n_elements // 2),
+                "near_bubble": bubble_weights(h.element_nverts[element[j]] == 4, raw[j]),
                 "near_direct": self._emitter_direct(pts, normal, emitters, rng),
                 "corners": corners,
                 "corner_direct": self._emitter_direct(self.r_point[corners],
@@ -1971,6 +2032,21 @@ _CONTACT_LIGHT_SAMPLES = 8
 _CONTACT_EMITTERS = 32
 #: At most about this many rays for the contact lines (past it, the receivers most in contact).
 _CONTACT_MAX_RAYS = 1 << 23
+#: Inside an element the emitters' direct light is not the interpolation of its corners' — under
+#: a lamp a hot spot bulges above it, the top of a wall below a ceiling light sags under it —
+#: and the gather rays that land there would take the interpolation (on the Cornell box the
+#: room comes out 0.5 % too dark, the ceiling's middle 0.6 %). Ray gathering adds each lit
+#: element's bubble (1 at its centre, 0 on its edges: :func:`bubble_weights`) × the difference
+#: between the direct light at its centre (this many shadow rays to each emitting patch) and
+#: the corners' interpolation there …
+_BUBBLE_LIGHT_SAMPLES = 8
+#: … up to about this many shadow rays (past it, no bubbles), for the elements whose bubble is
+#: at least this share of their light (each costs a table entry for every receiver whose rays
+#: land on it: on the floor plan, whose elements are small, most bubbles are smaller than this —
+#: the table without the cut took 0.2–0.3 GB more; on the Cornell box the cut costs 0.005 % of
+#: error at 64 samples).
+_BUBBLE_MAX_RAYS = 1 << 23
+_BUBBLE_MIN = 0.005
 
 
 def _table_incident(table, Le, R, pool=None):
@@ -2110,7 +2186,41 @@ def receiver_clusters(h, caster=None, offset=0.0):
     return rep, cluster
 
 
-def _contact_correction(h, data, lights=None):
+def _bubbles_that_count(got, cand, corners):
+    """:meth:`_Rows.bubble_direct`'s pairs ``got`` cut to the elements whose bubble is at least
+    :data:`_BUBBLE_MIN` of their direct light (at unit emission, colour-free: a relight keeps
+    them) — the sum over an element's pairs at its centre against ``corners`` (k,), the
+    interpolation of its corners' there — and whose centre some emitter lights: a shadow that
+    covers the centre and not the corners is an edge, not a bulge (with those elements the
+    Cornell box at 64 samples was 0.9203 % off Cycles, without them 0.9099 %)."""
+    elem, which, unit = got
+    centre = np.bincount(elem, unit, minlength=len(cand))
+    big = np.abs(centre - corners) >= _BUBBLE_MIN * np.maximum(np.maximum(centre, corners), 1e-300)
+    keep = big[elem] & (centre[elem] > 0)
+    return elem[keep], which[keep], unit[keep]
+
+
+def _bubble_light(h, bubble, emitters, inc_em):
+    """(E, 3) the bubble coefficients β of ray gathering's lit elements
+    (:data:`_BUBBLE_LIGHT_SAMPLES`): the direct radiance of the emitters at each element's
+    centre (its albedo × ``bubble``'s unit light × their emission now) less the interpolation of
+    its corners' there (their albedo × ``inc_em`` (R, 3), the emitters' light arriving); 0 for
+    the other elements."""
+    cand, elem, which, unit = bubble
+    light = unit[:, None] * h.patch_emission[emitters[which]]
+    centre = np.stack([np.bincount(elem, light[:, c], minlength=len(cand)) for c in range(3)],
+                      axis=1)
+    ev = h.element_vertices[cand]
+    rho = h.receiver_rho[ev]                                              # (k, 4, 3)
+    w = _corner_weights(h)[cand]
+    corners = np.einsum("kc,kcj->kj", w, rho * inc_em[ev])
+    beta = np.zeros((h.n_elements, 3))
+    hit = np.unique(elem)
+    beta[cand[hit]] = (np.einsum("kc,kcj->kj", w, rho) * centre - corners)[hit]
+    return beta
+
+
+def _contact_correction(h, data, lights=None, beta=None):
     """(n, 3) what the receivers on contact lines (:meth:`_Rows.contact_gather` ``data``) add
     to the radiance the solve gave them: for each ray that lands near (the floor right at a
     block's base), their albedo × (the emitters' direct light there, reflected by the surface it
@@ -2135,6 +2245,9 @@ def _contact_correction(h, data, lights=None):
     w = wts[:, :, None]
     exact = (w * h.receiver_rho[col]).sum(axis=1) * near
     delta = exact - (w * corner[col]).sum(axis=1)
+    if beta is not None and "near_element" in data:
+        # (the table's rays there took the element's bubble too)
+        delta -= data["near_bubble"][:, None] * beta[data["near_element"]]
     per = np.stack([np.bincount(data["near_row"], delta[:, c], minlength=n) for c in range(3)],
                    axis=1) / _CONTACT_RAYS
     return per
@@ -2161,7 +2274,9 @@ def _ray_gathering(ctx, settings):
        randomly shifted for each (:func:`_lattice`) — (batched Embree passes
        on both threads); each hit adds 1/rays × its interpolation weights on the corners of the
        element it lands in (:meth:`_Rows.ray_corner_table`) — a sparse table of the receivers'
-       form factors to the corners' radiance, colour-free like every row.
+       form factors to the corners' radiance, colour-free like every row. A hit on a lit
+       element also takes its bubble (:data:`_BUBBLE_LIGHT_SAMPLES`): the emitters' direct light
+       inside it is not its corners' interpolation.
     3. Jacobi sweeps of the reflected light L_r = B + S(K L_r) through that table (emission
        excluded: step 1 carried it), each answer extrapolated to the series' limit
        (:func:`_extrapolated`), until the residual (the unshot power) or the extrapolated
@@ -2215,10 +2330,12 @@ def _ray_gathering(ctx, settings):
         # The first bounce by the geometry's light, not the colours: unit powers, unit emission,
         # no albedo (a relight keeps what it chose).
         geo = np.zeros(R) if ctx.unit_direct is None else np.asarray(ctx.unit_direct) / np.pi
+        em_unit = np.zeros(R)
         if len(emitters):
             unit = np.where(h.patch_emission[h.element_patch] > 0, 1.0, 0.0)[:, None, :] * valid
-            geo = geo + _incident([em_rows[int(p)] for p in emitters], unit, w, reachable, ev,
-                                  R)[rep][cluster] @ LUMINANCE
+            em_unit = _incident([em_rows[int(p)] for p in emitters], unit, w, reachable, ev,
+                                R)[rep][cluster] @ LUMINANCE
+            geo = geo + em_unit
     if "table" not in saved:
         n_rays = _GATHER_RAYS_PER_SAMPLE * int(settings.visibility_samples)
         openness, hits, lands = yield from in_background(rows.ray_openness, rep, _OPENNESS_RAYS,
@@ -2237,10 +2354,27 @@ def _ray_gathering(ctx, settings):
         # Receivers whose light lands on something (not only on a lamp) outside an enclosure
         # (most rays meet backs: inside a closed luminaire housing, whose light nobody sees).
         saved["sends"] = ((lands > 0) & (openness > 0.25))[cluster]
+        # Elements whose direct light bulges or sags between their corners (_BUBBLE_LIGHT_SAMPLES):
+        # lit by an emitter, every corner open, not emitting themselves.
+        saved["bubble"] = bubble = None
+        if len(emitters) and not ctx.translucent and not table_emission.any():
+            open_ = np.where(rows.w > 0, live[ev], True).all(axis=1)
+            cand = np.flatnonzero(open_ & (emission[ev].max(axis=(1, 2)) <= 0))
+            got = yield from in_background(rows.bubble_direct, emitters, em_rows, rep[cluster],
+                                           cand, fraction=0.2, message="element centres")
+            if got is not None:
+                got = _bubbles_that_count(got, cand, (rows.w[cand] * em_unit[ev[cand]]).sum(axis=1))
+            if got is not None and len(got[0]):
+                saved["bubble"] = (cand,) + got
+                bubble = np.zeros(h.n_elements, bool)
+                bubble[cand[got[0]]] = True
         parts = yield from in_background(rows.ray_corner_table, rep[gatherers], n_rays,
-                                         live, fraction=0.2, message="casting gather rays")
+                                         live, 11, bubble, fraction=0.2,
+                                         message="casting gather rays")
         saved["table"] = [(gatherers[row].astype(np.int32), start, col, val)
-                          for row, start, col, val, _, _ in parts]
+                          for row, start, col, val, *_ in parts]
+        saved["bubble_table"] = [(gatherers[b[0]].astype(np.int32),) + b[1:]
+                                 for *_, b in parts if b is not None and len(b[0])]
         contact = np.zeros(len(rep), np.int64)
         contact[gatherers] = np.concatenate([p[4] for p in parts])
         reach = np.zeros(len(rep))
@@ -2270,6 +2404,14 @@ def _ray_gathering(ctx, settings):
     def incident(Lr):
         return _table_incident(table, Lr, len(rep), rows.pool)[cluster]
 
+    if saved.get("bubble") is not None:
+        # The emitters' direct light inside the elements the table's rays land in, beyond the
+        # interpolation of their corners (_BUBBLE_LIGHT_SAMPLES); a relight's colours.
+        beta = _bubble_light(h, saved["bubble"], emitters, inc_em)
+        inc_em = np.maximum(inc_em + _table_incident(saved["bubble_table"], beta, len(rep),
+                                                     rows.pool)[cluster], 0.0)
+    else:
+        beta = None
     B = ctx.L0 - emission + _scatter(h, inc_em, twin)      # reflected light without the table
     K_emission = None
     if table_emission.any():
@@ -2370,7 +2512,7 @@ def _ray_gathering(ctx, settings):
         members = np.flatnonzero(mine[cluster] >= 0)
         final = final.copy()
         final[members] += h.receiver_rho[members] * \
-            _contact_correction(h, contact, ctx.lights)[mine[cluster[members]]]
+            _contact_correction(h, contact, ctx.lights, beta)[mine[cluster[members]]]
     return ctx.finish(final, gathers, amb_power, ctx.rw @ res, unshot_abs,
                       absorbed, escaped, settings, shot=shot, solver="RAY_GATHER",
                       shots=len(emitters), steps=sweeps)

@@ -146,3 +146,26 @@ def test_new_vertices_gather_like_a_uniform_mesh(shadow_bake):
     a = shadow_bake.radiance_at(faces, pts) @ [0.2126, 0.7152, 0.0722]
     b = fine.radiance_at(faces, pts) @ [0.2126, 0.7152, 0.0722]
     assert np.sqrt(np.mean((a - b) ** 2)) / b.mean() < 0.10
+
+
+def test_bubble_is_one_at_the_centre_zero_on_the_edges_with_its_known_mean():
+    # An element's bubble (ray gathering's correction inside elements): 16 s(1−s) t(1−t) on a
+    # quad — bilinear weights, or a face's two triangles' barycentrics — and 27 b0 b1 b2 on a
+    # triangle; at the centre 1, on every edge 0, and its mean over the element 4/9 and 9/20.
+    from radiosity_baker.core.hierarchy import bilinear_weights, bubble_weights
+    rng = np.random.default_rng(0)
+    s, t = rng.random(200000), rng.random(200000)
+    quad = bilinear_weights(s, t)
+    assert abs(bubble_weights(np.ones(len(s), bool), quad).mean() - 4 / 9) < 3e-3
+    first = s >= t                                   # the (0, 1, 2) half, then the (0, 2, 3) half
+    halves = np.where(first[:, None], np.stack([1 - s, s - t, t, 0 * s], 1),
+                      np.stack([1 - t, 0 * s, s, t - s], 1))
+    assert np.allclose(bubble_weights(np.ones(len(s), bool), halves),
+                       bubble_weights(np.ones(len(s), bool), quad))
+    b = rng.dirichlet((1, 1, 1), 200000)
+    tri = np.column_stack([b, np.zeros(len(b))])
+    assert abs(bubble_weights(np.zeros(len(b), bool), tri).mean() - 9 / 20) < 3e-3
+    centre = np.array([[0.25] * 4, [1 / 3, 1 / 3, 1 / 3, 0.0]])
+    assert np.allclose(bubble_weights(np.array([True, False]), centre), 1.0)
+    edge = np.array([[0.5, 0.5, 0, 0], [0, 0.3, 0.7, 0], [0.4, 0, 0, 0.6], [0.2, 0.8, 0.0, 0.0]])
+    assert np.allclose(bubble_weights(np.array([True, True, True, False]), edge), 0.0)

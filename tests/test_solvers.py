@@ -405,6 +405,33 @@ def test_ray_gathering_weights_a_hit_on_either_side_by_where_it_lands(monkeypatc
         assert np.abs(spread - landed).max() < 1e-4, np.abs(spread - landed).max()
 
 
+def test_ray_gathering_takes_the_direct_light_inside_elements_not_only_at_their_corners(
+        monkeypatch):
+    # A gather ray landing inside an element takes its corners' interpolation — and inside an
+    # element the emitters' direct light is not that: under the Cornell box's light the floor's
+    # hot spot bulges above the plane through its corners, so the light reflected from it to the
+    # ceiling comes out too dark. Ray gathering adds each lit element's bubble × its centre's
+    # direct light less the interpolation there. Against a bake of elements 0.0175 on a side (the
+    # default here is 0.048; bubbles too), the ceiling's mean (lit only by reflected light): 0.49 %
+    # short with bubbles, 0.88 % without.
+    from radiosity_baker.core import solver
+    scene = ds.to_scene(ds.cornell_box(8), ds.CORNELL_MATERIALS)
+    settings = BakeSettings(solver="RAY_GATHER", side_output="FRONT")
+
+    def ceiling(settings):
+        r = bake_scene(scene, settings)
+        g = r.scene.geometry
+        on = (g.face_object == list(g.object_names).index("Ceiling"))[:, None] & (g.faces >= 0)
+        return (r.corner_radiance @ LUMINANCE)[on].mean()
+
+    fine = ceiling(BakeSettings(solver="RAY_GATHER", side_output="FRONT", element_size=0.0175))
+    bubbled = ceiling(settings) / fine
+    monkeypatch.setattr(solver, "_BUBBLE_MAX_RAYS", 0)
+    flat = ceiling(settings) / fine
+    print(f"ceiling against finer elements (0.0175 against the default 0.048): {bubbled:.4f} with bubbles, {flat:.4f} without")
+    assert 1 - flat > 0.007 and abs(1 - bubbled) < 0.7 * (1 - flat)
+
+
 def test_ray_gathering_lights_the_floor_beside_a_shelf_not_under_it():
     # The office's shelf stands on the floor's vertices (its side on x = 1.5): a floor vertex
     # there holds the corners of faces beside the shelf and of faces under it. Ray gathering
