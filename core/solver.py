@@ -1172,7 +1172,12 @@ class _Rows:
         if self.emitter_light is not None and emitting.any():
             own = f[far] * (h.patch_emission[shooters[s_loc[far]]] @ LUMINANCE)
             emitting &= own >= _EMITTER_SHARE * self.emitter_light[r_idx[far]]
-        partial = (mixed | emitting) & (k_full[s_loc[far]] > counts)
+        # Rows with corner coefficients (ray gathering's bright surfaces) refine a mixed pair even
+        # when the patch's samples are no more than its elements: one probe a element left the
+        # boxes' floor 1.6 % darker at 16 samples than at 64 (4 samples a 4-element patch there),
+        # refined 0.2–0.4 %. (Progressive shooting keeps the rule: with it,
+        # the boxes came out farther from Cycles, 1.58 → 1.95 %.)
+        partial = (mixed | emitting) & ((k_full[s_loc[far]] > counts) | corners)
         if partial.any():
             sel = np.flatnonzero(partial[pair])
             for kk in np.unique(k_more[partial]):

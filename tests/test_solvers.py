@@ -432,6 +432,27 @@ def test_ray_gathering_takes_the_direct_light_inside_elements_not_only_at_their_
     assert 1 - flat > 0.007 and abs(1 - bubbled) < 0.7 * (1 - flat)
 
 
+def test_ray_gathering_shoots_bright_surfaces_alike_at_few_samples_and_many():
+    # The boxes' ceiling over the lamp is a bright surface that ray gathering shoots with
+    # analytic rows; at 16 samples its 4-element patches get 4 samples each — one probe an
+    # element, which a pair half in the lamp's shadow kept unrefined — and the floor came out
+    # 1.6 % darker than at 64 samples. Mixed pairs of those rows are refined at any count:
+    # 0.38 % apart.
+    scene = ds.to_scene(*ds.shadow_room(6, 6))
+    g = scene.geometry
+
+    def floor(samples):
+        r = bake_scene(scene, BakeSettings(solver="RAY_GATHER", visibility_samples=samples,
+                                           side_output="FRONT"))
+        gg = r.scene.geometry
+        on = (gg.face_object == list(gg.object_names).index("Floor"))[:, None] & (gg.faces >= 0)
+        return (r.corner_radiance @ LUMINANCE)[on].mean()
+
+    few, many = floor(16), floor(64)
+    print(f"floor at 16 samples / at 64: {few / many:.4f}")
+    assert abs(few / many - 1) < 0.005
+
+
 def test_ray_gathering_lights_the_floor_beside_a_shelf_not_under_it():
     # The office's shelf stands on the floor's vertices (its side on x = 1.5): a floor vertex
     # there holds the corners of faces beside the shelf and of faces under it. Ray gathering
