@@ -2205,14 +2205,15 @@ def _bubbles_that_count(got, cand, corners):
     return elem[keep], which[keep], unit[keep]
 
 
-def _bubble_light(h, bubble, emitters, inc_em):
+def _bubble_light(h, bubble, inc_em):
     """(E, 3) the bubble coefficients β of ray gathering's lit elements
     (:data:`_BUBBLE_LIGHT_SAMPLES`): the direct radiance of the emitters at each element's
     centre (its albedo × ``bubble``'s unit light × their emission now) less the interpolation of
     its corners' there (their albedo × ``inc_em`` (R, 3), the emitters' light arriving); 0 for
-    the other elements."""
-    cand, elem, which, unit = bubble
-    light = unit[:, None] * h.patch_emission[emitters[which]]
+    the other elements. ``bubble``: (candidate elements, each pair's position among them, its
+    emitting patch, its unit light)."""
+    cand, elem, patch, unit = bubble
+    light = unit[:, None] * h.patch_emission[patch]
     centre = np.stack([np.bincount(elem, light[:, c], minlength=len(cand)) for c in range(3)],
                       axis=1)
     ev = h.element_vertices[cand]
@@ -2370,7 +2371,8 @@ def _ray_gathering(ctx, settings):
             if got is not None:
                 got = _bubbles_that_count(got, cand, (rows.w[cand] * em_unit[ev[cand]]).sum(axis=1))
             if got is not None and len(got[0]):
-                saved["bubble"] = (cand,) + got
+                # (the emitting patches by id: a relight may turn one off)
+                saved["bubble"] = (cand, got[0], emitters[got[1]], got[2])
                 bubble = np.zeros(h.n_elements, bool)
                 bubble[cand[got[0]]] = True
         parts = yield from in_background(rows.ray_corner_table, rep[gatherers], n_rays,
@@ -2412,7 +2414,7 @@ def _ray_gathering(ctx, settings):
     if saved.get("bubble") is not None:
         # The emitters' direct light inside the elements the table's rays land in, beyond the
         # interpolation of their corners (_BUBBLE_LIGHT_SAMPLES); a relight's colours.
-        beta = _bubble_light(h, saved["bubble"], emitters, inc_em)
+        beta = _bubble_light(h, saved["bubble"], inc_em)
         inc_em = np.maximum(inc_em + _table_incident(saved["bubble_table"], beta, len(rep),
                                                      rows.pool)[cluster], 0.0)
     else:

@@ -62,6 +62,26 @@ def test_relight_equals_a_fresh_bake_without_new_rays(solver, depth):
         first.cache.close()
 
 
+def test_relight_turns_an_emitter_off_and_on_again():
+    # A relight that turns the lamp's emission off (the bulb still on), then back on: ray
+    # gathering's kept rows and bubbles name the emitting patches by id (by position among the
+    # emitters the relight with none crashed). Off, it keeps the choices its bake made with the
+    # lamp lit (the bright surfaces it shoots, the contact lines), so it is within 0.5 % of a
+    # fresh bake (measured 0.17 %, as before bubbles); on again, it is the first bake exactly.
+    settings = BakeSettings(solver="RAY_GATHER", element_size=0.3, max_depth=0)
+    first = drive(bake_steps(shadow_room(), settings, keep_cache=True))
+    try:
+        off = shadow_room(lamp_radiance=0.0)
+        relit = drive(bake_steps(off, settings, cache=first.cache))
+        assert relit.report.relit and relit.report.rays == 0
+        assert rel(relit.corner_radiance, drive(bake_steps(off, settings)).corner_radiance) < 0.005
+        again = drive(bake_steps(shadow_room(), settings, cache=first.cache))
+        assert again.report.relit and again.report.rays == 0
+        assert rel(again.corner_radiance, first.corner_radiance) <= 1e-9
+    finally:
+        first.cache.close()
+
+
 def test_geometry_key_ignores_colours_and_strengths_only():
     scene, settings = shadow_room(), BakeSettings()
     key = geometry_key(scene, settings)
