@@ -151,7 +151,8 @@ def _row_sums(flat, val, stride, rows, a, n):
         for lo, hi, r0 in zip(cut[:-1], cut[1:], range(0, rows, m)):
             f = flat[lo:hi] - r0 * stride
             dense = np.bincount(f, val[lo:hi], minlength=m * stride)
-            k = np.flatnonzero(dense > 0)   # every value kept is > 0 (a bool scan: 5× faster than one of floats)
+            # (every value kept is > 0: a bool scan, 5× faster than one of floats)
+            k = np.flatnonzero(dense > 0)
             keys.append(k + r0 * stride)
             parts.append(dense[k])
         key, sums = np.concatenate(keys), np.concatenate(parts)
@@ -2369,7 +2370,8 @@ def _ray_gathering(ctx, settings):
             got = yield from in_background(rows.bubble_direct, emitters, em_rows, rep[cluster],
                                            cand, fraction=0.2, message="element centres")
             if got is not None:
-                got = _bubbles_that_count(got, cand, (rows.w[cand] * em_unit[ev[cand]]).sum(axis=1))
+                corner_unit = (rows.w[cand] * em_unit[ev[cand]]).sum(axis=1)
+                got = _bubbles_that_count(got, cand, corner_unit)
             if got is not None and len(got[0]):
                 # (the emitting patches by id: a relight may turn one off)
                 saved["bubble"] = (cand, got[0], emitters[got[1]], got[2])

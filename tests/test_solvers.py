@@ -428,7 +428,8 @@ def test_ray_gathering_takes_the_direct_light_inside_elements_not_only_at_their_
     bubbled = ceiling(settings) / fine
     monkeypatch.setattr(solver, "_BUBBLE_MAX_RAYS", 0)
     flat = ceiling(settings) / fine
-    print(f"ceiling against finer elements (0.0175 against the default 0.048): {bubbled:.4f} with bubbles, {flat:.4f} without")
+    print(f"ceiling against elements of 0.0175 (default 0.048): {bubbled:.4f} with bubbles, "
+          f"{flat:.4f} without")
     assert 1 - flat > 0.007 and abs(1 - bubbled) < 0.7 * (1 - flat)
 
 
