@@ -835,8 +835,9 @@ class _Rows:
         whose element has a corner in the emitter's row ``em_rows[p]`` (rows to the receiver
         clusters' representatives; ``rep_of`` (R,) each receiver's).
 
-        Returns (element, emitter, unit): (m,) positions in ``elements`` and ``emitters`` of the
-        pairs, and their direct light; None past :data:`_BUBBLE_MAX_RAYS` shadow rays."""
+        Returns (element, patch, unit): (m,) the pairs' positions in ``elements``, their emitting
+        patches (by id: a relight may turn one off) and their direct light; None past
+        :data:`_BUBBLE_MAX_RAYS` shadow rays."""
         h = self.h
         ev = h.element_vertices[elements]
         # (representative corner, element) pairs, sorted by the corner.
@@ -848,7 +849,7 @@ class _Rows:
         corner, owner = corner[order], owner[order]
         start = np.searchsorted(corner, np.arange(h.n_receivers + 1))
         pairs = []
-        for j, p in enumerate(emitters):
+        for p in emitters:
             row = em_rows[int(p)]
             recv = np.unique(np.concatenate([row[0], row[3]]).astype(np.int64))
             lo, hi = start[recv], start[recv + 1]
@@ -864,9 +865,9 @@ class _Rows:
         rng = np.random.default_rng(self.settings.seed + 37)
         unit = [self._emitter_direct(centre[e], normal[e], [p], rng)[:, 0]
                 for e, p in zip(pairs, emitters)]
-        which = np.repeat(np.arange(len(emitters)), [len(e) for e in pairs])
+        patch = np.repeat(np.asarray(emitters, np.int64), [len(e) for e in pairs])
         return (np.concatenate(pairs).astype(np.int64) if pairs else np.zeros(0, np.int64),
-                which, np.concatenate(unit) if unit else np.zeros(0))
+                patch, np.concatenate(unit) if unit else np.zeros(0))
 
     def _corner_table_part(self, rr, a, n, live, rng, bubble=None):
         """One chunk of :meth:`ray_corner_table`: receivers ``rr``, the first at position ``a``."""
@@ -2193,17 +2194,22 @@ def receiver_clusters(h, caster=None, offset=0.0):
 
 
 def _bubbles_that_count(got, cand, corners):
-    """:meth:`_Rows.bubble_direct`'s pairs ``got`` cut to the elements whose bubble is at least
-    :data:`_BUBBLE_MIN` of their direct light (at unit emission, colour-free: a relight keeps
-    them) — the sum over an element's pairs at its centre against ``corners`` (k,), the
-    interpolation of its corners' there — and whose centre some emitter lights: a shadow that
-    covers the centre and not the corners is an edge, not a bulge (with those elements the
-    Cornell box at 64 samples was 0.9203 % off Cycles, without them 0.9099 %)."""
-    elem, which, unit = got
+    """The bubbles (elements (b,), each pair's position among them, its emitting patch, its
+    unit light) of :meth:`_Rows.bubble_direct`'s pairs ``got`` on the elements ``cand`` whose
+    bubble is at least :data:`_BUBBLE_MIN` of their direct light (at unit emission, colour-free:
+    a relight keeps them) — the sum over an element's pairs at its centre against ``corners``
+    (k,), the interpolation of its corners' there — and whose centre some emitter lights: a
+    shadow that covers the centre and not the corners is an edge, not a bulge (with those
+    elements the Cornell box at 64 samples was 0.9203 % off Cycles, without them 0.9099 %).
+    None where no bubble counts."""
+    elem, patch, unit = got
     centre = np.bincount(elem, unit, minlength=len(cand))
     big = np.abs(centre - corners) >= _BUBBLE_MIN * np.maximum(np.maximum(centre, corners), 1e-300)
     keep = big[elem] & (centre[elem] > 0)
-    return elem[keep], which[keep], unit[keep]
+    if not keep.any():
+        return None
+    mine, pair = np.unique(elem[keep], return_inverse=True)
+    return cand[mine], pair.ravel(), patch[keep], unit[keep]
 
 
 def _bubble_light(h, bubble, inc_em):
@@ -2211,19 +2217,17 @@ def _bubble_light(h, bubble, inc_em):
     (:data:`_BUBBLE_LIGHT_SAMPLES`): the direct radiance of the emitters at each element's
     centre (its albedo × ``bubble``'s unit light × their emission now) less the interpolation of
     its corners' there (their albedo × ``inc_em`` (R, 3), the emitters' light arriving); 0 for
-    the other elements. ``bubble``: (candidate elements, each pair's position among them, its
-    emitting patch, its unit light)."""
-    cand, elem, patch, unit = bubble
+    the other elements. ``bubble``: :func:`_bubbles_that_count`'s."""
+    elements, pair, patch, unit = bubble
     light = unit[:, None] * h.patch_emission[patch]
-    centre = np.stack([np.bincount(elem, light[:, c], minlength=len(cand)) for c in range(3)],
-                      axis=1)
-    ev = h.element_vertices[cand]
-    rho = h.receiver_rho[ev]                                              # (k, 4, 3)
-    w = _corner_weights(h)[cand]
-    corners = np.einsum("kc,kcj->kj", w, rho * inc_em[ev])
+    centre = np.stack([np.bincount(pair, light[:, c], minlength=len(elements))
+                       for c in range(3)], axis=1)
+    ev = h.element_vertices[elements]
+    rho = h.receiver_rho[ev]                                              # (b, 4, 3)
+    w = _corner_weights(h)[elements]
     beta = np.zeros((h.n_elements, 3))
-    hit = np.unique(elem)
-    beta[cand[hit]] = (np.einsum("kc,kcj->kj", w, rho) * centre - corners)[hit]
+    beta[elements] = (np.einsum("kc,kcj->kj", w, rho) * centre
+                      - np.einsum("kc,kcj->kj", w, rho * inc_em[ev]))
     return beta
 
 
@@ -2371,12 +2375,10 @@ def _ray_gathering(ctx, settings):
                                            cand, fraction=0.2, message="element centres")
             if got is not None:
                 corner_unit = (rows.w[cand] * em_unit[ev[cand]]).sum(axis=1)
-                got = _bubbles_that_count(got, cand, corner_unit)
-            if got is not None and len(got[0]):
-                # (the emitting patches by id: a relight may turn one off)
-                saved["bubble"] = (cand, got[0], emitters[got[1]], got[2])
+                saved["bubble"] = _bubbles_that_count(got, cand, corner_unit)
+            if saved["bubble"] is not None:
                 bubble = np.zeros(h.n_elements, bool)
-                bubble[cand[got[0]]] = True
+                bubble[saved["bubble"][0]] = True
         parts = yield from in_background(rows.ray_corner_table, rep[gatherers], n_rays,
                                          live, 11, bubble, fraction=0.2,
                                          message="casting gather rays")
