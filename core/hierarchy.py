@@ -272,6 +272,8 @@ class Hierarchy:
     element_level : (E,) int8 — quadtree depth (0 = base cell)
     receiver_position : (R, 3) float64 — on the surface (un-inset), for output meshes
     receiver_point : (R, 3) float64 — inset into its faces: where form factors are evaluated
+    receiver_gather_point : (R, 3) float64 — inset farther (``Tolerances.gather_inset``): where
+        ray gathering's rays to the other surfaces start
     receiver_normal : (R, 3) float64 — unit, the side's normal
     receiver_rho : (R, 3) float64 — diffuse reflectance
     receiver_tau : (R, 3) float64 — diffuse transmittance (light arriving on this side that
@@ -303,6 +305,7 @@ class Hierarchy:
     element_level: np.ndarray
     receiver_position: np.ndarray
     receiver_point: np.ndarray
+    receiver_gather_point: np.ndarray
     receiver_normal: np.ndarray
     receiver_rho: np.ndarray
     receiver_tau: np.ndarray
@@ -599,10 +602,14 @@ def assemble(scene, grid, leaves, element_size, patch_size, tol=TOLERANCES):
     # on a face meeting another at an acute angle (a pyramid's inner side on the floor) a smaller
     # inset would put that origin inside the other face. Never more than a quarter of the way
     # to the elements' centre.
-    inset = np.minimum(np.maximum(tol.receiver_inset * local_size,
-                                  4.0 * tol.ray_offset * float(scene.diagonal)), 0.25 * dist)
-    shift = np.where(dist > 1e-3 * local_size, inset / np.maximum(dist, 1e-300), 0.0)
-    r_point = r_pos + towards * shift[:, None]
+    def inset_by(fraction):
+        inset = np.minimum(np.maximum(fraction * local_size,
+                                      4.0 * tol.ray_offset * float(scene.diagonal)), 0.25 * dist)
+        shift = np.where(dist > 1e-3 * local_size, inset / np.maximum(dist, 1e-300), 0.0)
+        return r_pos + towards * shift[:, None]
+
+    r_point = inset_by(tol.receiver_inset)
+    r_gather = inset_by(tol.gather_inset)
 
     # Face corners on the lattice.
     S = grid.scale
@@ -651,6 +658,7 @@ def assemble(scene, grid, leaves, element_size, patch_size, tol=TOLERANCES):
         element_level=both(leaves.level.astype(np.int8)),
         receiver_position=both(r_pos),
         receiver_point=both(r_point),
+        receiver_gather_point=both(r_gather),
         receiver_normal=np.concatenate([r_normal, -r_normal]),
         receiver_rho=both(mats.reflectance[r_mat]),
         receiver_tau=both(mats.transmittance[r_mat]),

@@ -322,6 +322,8 @@ class _Rows:
         self.r_point = h.receiver_point
         self.r_normal = h.receiver_normal
         self.r_origin = h.receiver_point + h.receiver_normal * self.offset
+        #: Where ray gathering's rays start (see Tolerances.gather_inset).
+        self.g_origin = h.receiver_gather_point + h.receiver_normal * self.offset
         self.r_ndotp = np.einsum("ij,ij->i", h.receiver_normal, h.receiver_point)
         self.element_polygon = h.receiver_position[h.element_vertices]       # (E, 4, 3)
         #: (R,) bool: receivers at their surface point, not inset (inside a face, elements all
@@ -879,7 +881,7 @@ class _Rows:
         uv = _wrapped(_lattice(n).astype(np.float32)[None]
                       + rng.random((len(rr), 1, 2)).astype(np.float32))
         dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
-        org = np.repeat(self.r_origin[rr], n, axis=0)
+        org = np.repeat(self.g_origin[rr], n, axis=0)
         hit, t, face, side, element, col, wts = self._hit_corners(org, dirs)
         contact = self._contact_count(org, dirs, hit, t, element, col, wts, n, len(rr))
         mine = hit // n                                   # the hits' rows in the chunk
@@ -2282,8 +2284,9 @@ def _ray_gathering(ctx, settings):
        its shadows), added to the Blender lights' direct light.
     2. Every receiver cluster (receivers sharing a point and normal) that has something to
        gather casts ``16 × visibility_samples`` cosine-weighted rays once — a rank-1 lattice,
-       randomly shifted for each (:func:`_lattice`) — (batched Embree passes
-       on both threads); each hit adds 1/rays × its interpolation weights on the corners of the
+       randomly shifted for each (:func:`_lattice`), from a hair farther inside its face than
+       the emitters' rows (``Tolerances.gather_inset``: a concave edge's last millimetre) —
+       (batched Embree passes on both threads); each hit adds 1/rays × its interpolation weights on the corners of the
        element it lands in (:meth:`_Rows.ray_corner_table`) — a sparse table of the receivers'
        form factors to the corners' radiance, colour-free like every row. A hit on a lit
        element also takes its bubble (:data:`_BUBBLE_LIGHT_SAMPLES`): the emitters' direct light

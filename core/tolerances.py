@@ -17,6 +17,17 @@ class Tolerances:
     #: the limit from inside its face, as Cycles' bake does; evaluated exactly on the edge the floor
     #: is seen edge-on and the form factor is wrongly 0.
     receiver_inset: float = 1e-3
+    #: Ray gathering's rays to the other surfaces (not the emitters' analytic rows, not the
+    #: lights' shadow rays) start this fraction of the element size inside the face. Why: in a
+    #: concave edge (a ceiling meeting a wall) the light gathered dips like d·log d within the
+    #: last millimetre, where half the hemisphere is the other face seen ever closer to its own
+    #: edge; a corner valued at the bottom of that dip stands for a dark line that interpolation
+    #: spreads over its whole element. 1.5 % (0.5 mm on the Cornell box's 3.5 cm elements) is
+    #: where the texels beside a corner see it, and Cycles with them (the oracle averages the
+    #: first ~1.5 % of each edge): at 10⁻³ the Cornell box's ceiling corners along the walls
+    #: were 2.1 % darker than Cycles', the walls' 0.8–1.2 %; at 1.5 % 0.5–0.6 %. The direct
+    #: light has no such dip: it stays at the receiver point.
+    gather_inset: float = 0.015
     #: A point is "in front of" a plane when its signed distance exceeds this fraction of the
     #: scene diagonal. Why: coplanar neighbours must exchange nothing (F_ij = 0).
     plane_epsilon: float = 1e-9

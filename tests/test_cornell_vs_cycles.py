@@ -104,3 +104,40 @@ def test_cornell_block_bases_match_cycles_with_the_contact_gather(fresh_blend, m
     assert report.rays > plain.rays
     assert with_contact <= 0.06
     assert with_contact <= 0.5 * without
+
+
+def test_cornell_room_edges_are_not_darker_than_cycles(fresh_blend):
+    # Where the ceiling meets a wall, or two walls meet, the light a corner gathers dips like
+    # d·log d within the last millimetre (half its hemisphere is the other face, seen ever
+    # closer to its own edge); ray gathering's rays start 1.5 % of an element inside the face,
+    # where Cycles' texels next to the corner see it. The room's 140 corners on those edges,
+    # their light summed, against Cycles at 128 spp (measured: 1.73 % darker with the rays
+    # starting at the receiver points, 0.46 % now, against the bench's 512 spp reference whose
+    # two seeds agree to 10⁻⁵; here 0.61 %).
+    import radiosity_baker
+    from radiosity_baker.operators import demo
+
+    objects = demo.cornell_scene(resolution=8)
+    room = [o for o in objects if o.name in ("Ceiling", "BackWall", "LeftWall", "RightWall")]
+    radiosity_baker.bake(solver="RAY_GATHER", visibility_samples=64, side_output="FRONT")
+    ref = cycles_oracle.bake_corner_radiance(room, samples=128)
+    ours_sum = ref_sum = 0.0
+    count = 0
+    for o in room:
+        p = np.array([o.matrix_world @ o.data.vertices[loop.vertex_index].co
+                      for loop in o.data.loops])
+        lo, hi = p.min(axis=0), p.max(axis=0)
+        spans = hi - lo > 1e-2
+        on_edge = ((np.isclose(p, lo, atol=1e-3) | np.isclose(p, hi, atol=1e-3))
+                   & spans).any(axis=1)
+        # The concave edges only: not the open front (y = 0), not the floor's (z = 0).
+        edge = on_edge & ~np.isclose(p[:, 1], 0.0, atol=1e-3) & ~np.isclose(p[:, 2], 0.0,
+                                                                            atol=1e-3)
+        lum = np.array([0.2126, 0.7152, 0.0722])
+        ours_sum += float((corner_radiance(o)[edge] @ lum).sum())
+        ref_sum += float((ref[o.name][edge] @ lum).sum())
+        count += int(edge.sum())
+    ratio = ours_sum / ref_sum
+    print(f"Cornell room edges: {count} corners, ours / Cycles {ratio:.4f}")
+    assert count == 140
+    assert abs(ratio - 1.0) < 0.01

@@ -37,21 +37,22 @@ def test_furnace_within_a_thousandth(solver, rho):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "known defect: overshooting overshoots a rho = 0.999 furnace by 5-18 % in most shooting "
+    "known defect: overshooting overshoots a rho = 0.999 furnace by 5-23 % in most shooting "
     "orders (the ambient overshoot is clamped at zero, so nothing speeds the way back) and "
-    "stops at the shot limit; it passed in one order, which equal ranks took on CPUs without "
-    "AVX-512 and no longer take now that they go in one fixed order on every CPU"))
+    "stops at the shot limit; of seeds 0-5 only 0 and 4 converge"))
 def test_furnace_at_0999_overshooting_converges_within_bounded_shots():
     # ρ = 0.999: the answer is 1000 Le, built over thousands of bounces. Overshooting should
     # reach it within 1 % in at most 12 shots per patch, with the ambient term off (so the
-    # ambient term is not what makes the value right); plain shooting has not got there after
-    # the same shots.
+    # ambient term is not what makes the value right), in every shooting order (the seed
+    # shuffles equal ranks: one lucky order is not a fix); plain shooting has not got there
+    # after the same shots.
     scene = furnace(0.999)
-    r = bake_scene(scene, BakeSettings(solver="PROGRESSIVE", ambient=False))
-    patches = r.hierarchy.n_patches
-    assert r.report.unshot_fraction <= 0.01
-    assert r.report.shots <= 12 * patches
-    assert np.abs(inner_corners(r) / 1000.0 - 1).max() < 0.01
+    for seed in range(4):
+        r = bake_scene(scene, BakeSettings(solver="PROGRESSIVE", ambient=False, seed=seed))
+        patches = r.hierarchy.n_patches
+        assert r.report.unshot_fraction <= 0.01, seed
+        assert r.report.shots <= 12 * patches
+        assert np.abs(inner_corners(r) / 1000.0 - 1).max() < 0.01, seed
     plain = bake_scene(scene, BakeSettings(solver="PROGRESSIVE", ambient=False, overshoot=False,
                                            max_shots=r.report.shots))
     assert plain.report.unshot_fraction > 0.5
