@@ -17,9 +17,11 @@ Every time below is measured in this run on this machine; only the references ar
   per texel: the oracle averages 10 texels per corner). Its values are not used.
 - **Our time**: ``radiosity_baker.bake()`` from the Blender scene to written colour attributes
   (export, hierarchy, solve, write).
-- **Repeats**: a run shorter than 10 s — ours or Cycles' — is timed up to three times and the
+- **Repeats**: a run shorter than 20 s — ours or Cycles' — is timed up to three times and the
   fastest kept (the values are the same each time: the seeds are fixed); this shared machine's
-  speed drifts by up to a third between minutes, and short runs feel it most.
+  speed drifts by up to a third between minutes, and short runs feel it most (Cycles' 2560 spp
+  Cornell bake, the point the 1 % figure leans on, took 10.8 s in one run and 15.5 s in
+  another when it was timed once).
 - **Peak memory**: the process's resident memory above what it held before the run (sampled
   every 5 ms). Cycles reuses the memory its earlier bakes in the process allocated, so its
   figures after the first read near 0; ours are what a bake adds to a Blender session.
@@ -183,7 +185,7 @@ def time_at(points, error):
 #: Runs shorter than this many seconds — ours and Cycles' alike — are timed up to
 #: :data:`REPEATS` times and the fastest kept (this shared 2-core machine's speed drifts by a
 #: third between minutes; a run's values are the same each time: the seeds are fixed).
-REPEAT_UNDER_S = 10.0
+REPEAT_UNDER_S = 20.0
 REPEATS = 3
 
 
