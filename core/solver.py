@@ -2433,11 +2433,12 @@ def _ray_gathering(ctx, settings):
         K_emission = incident(table_emission)
         B = B + _scatter(h, K_emission, twin)
         inc_em = inc_em + K_emission
-    # Surfaces the first bounce leaves far brighter than the room — a lamp shade's inside next
-    # to its bulb — shoot that light with analytic rows, as the emitters do, and the table
-    # gathers only the rest of their radiance: through the table a small, very bright surface is
-    # a few hits among a receiver's rays, noise on every wall it lights. Chosen once (a relight
-    # keeps the bake's choice, and its rows: no rays).
+    # Surfaces the first bounce leaves far brighter than the room (_BRIGHT) — a lamp shade's
+    # inside next to its bulb, a block's top close under a ceiling light — shoot that light
+    # with analytic rows, as the emitters do, and the table gathers only the rest of their
+    # radiance: through the table a small, very bright surface is a few hits among a
+    # receiver's rays, noise on every wall it lights. Chosen once (a relight keeps the bake's
+    # choice, and its rows: no rays).
     if "secondary" not in saved:
         saved["secondary"] = _bright_patches(h, np.where(saved["sends"], geo, 0.0), ctx.w)
     second = saved["secondary"]
@@ -2533,8 +2534,13 @@ def _ray_gathering(ctx, settings):
 
 
 #: A surface (an input face's side) shoots its first bounce analytically in ray gathering when
-#: its mean radiance after the direct light is this many times the lit surfaces' mean …
-_BRIGHT = 10.0
+#: its mean radiance after the direct light is this many times the lit surfaces' mean: a lamp
+#: shade's inside, and what stands close under a ceiling light — the four faces of the Cornell
+#: box's tall block's top, 22 cm under its lamp, gathered through the table, were noise on every
+#: wall and the ceiling (at 10×, none of them: 16 samples 1.31 % off Cycles, 4 samples 2.10 %;
+#: at 4× 0.87 % and 1.39 %; at 2×, more faces, 0.96 %; boxes, office and floor plan choose the
+#: same) …
+_BRIGHT = 4.0
 #: … the brightest first, up to this many patches; their rows carry coefficients on each
 #: element's corners (:meth:`_Rows._far_field`), as a hot spot's visible part is not its mean.
 _BRIGHT_PATCHES = 256

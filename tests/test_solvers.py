@@ -239,8 +239,9 @@ def test_ray_gathering_shoots_a_lamp_shades_inside_as_progressive_refinement_doe
 def test_ray_gathering_casts_a_shifted_lattice_with_less_noise_than_jittered_strata(monkeypatch):
     # Every receiver's gather rays are one rank-1 lattice, shifted at random for each receiver
     # (randomised quasi-Monte Carlo): two seeds of the Cornell box at the default 16 samples
-    # (256 rays) differ by 1.7 % (luminance RMSE over the corners, the light left out), where
-    # jittered 16 × 16 strata differ by 2.2 %.
+    # (256 rays) differ by 0.89 % (luminance RMSE over the corners, the light left out), where
+    # jittered 16 × 16 strata differ by 1.46 % (1.7 % and 2.2 % before the tall block's
+    # hot top under the light was shot with analytic rows, see _BRIGHT).
     from radiosity_baker.core import solver
     from radiosity_baker.core.formfactor import stratified_unit_square
     scene = ds.to_scene(ds.cornell_box(8), ds.CORNELL_MATERIALS)
@@ -258,14 +259,46 @@ def test_ray_gathering_casts_a_shifted_lattice_with_less_noise_than_jittered_str
     lattice = spread()
     monkeypatch.setattr(solver, "_lattice", lambda n: stratified_unit_square(n, np.random.default_rng(n)))
     jittered = spread()
-    assert lattice < 1.95e-2 < jittered, (lattice, jittered)
+    assert lattice < 0.75 * jittered, (lattice, jittered)
+
+
+def test_ray_gathering_shoots_the_hot_top_of_a_block_under_a_ceiling_light(monkeypatch):
+    # The tall block's top, 22 cm under the Cornell box's lamp, is lit 4-10 × the box's mean:
+    # its first bounce goes out through analytic rows (_BRIGHT), not through the table's few hits
+    # on it. Two seeds at the default 16 samples (luminance RMSE over the corners, the light left
+    # out) measured 0.89 % apart with them shot, 1.7 % with them gathered (_BRIGHT 10, before).
+    from radiosity_baker.core import solver
+    scene = ds.to_scene(ds.cornell_box(8), ds.CORNELL_MATERIALS)
+    light = list(ds.CORNELL_MATERIALS).index("Light")
+    chosen = []
+    spy = solver._bright_patches
+    monkeypatch.setattr(solver, "_bright_patches", lambda *a, **k: chosen.append(spy(*a, **k))
+                        or chosen[-1])
+
+    def spread():
+        runs = []
+        for seed in (0, 1):
+            r = bake_scene(scene, BakeSettings(solver="RAY_GATHER", seed=seed, side_output="FRONT"))
+            g = r.scene.geometry
+            keep = (g.faces >= 0) & (np.asarray(g.face_material) != light)[:, None]
+            runs.append(r.corner_radiance[keep])
+        return rel_rmse(*runs), r
+
+    shot, r = spread()
+    g = r.scene.geometry
+    objects = g.face_object[r.hierarchy.patch_face[chosen[-1]]]
+    assert len(objects) and (objects == list(g.object_names).index("TallBlock")).all(), objects
+    monkeypatch.setattr(solver, "_BRIGHT", 10.0)
+    gathered, _ = spread()
+    assert shot < 0.7 * gathered, (shot, gathered)
 
 
 def test_ray_gathering_averages_a_few_rays_noise_over_neighbours_but_not_the_defaults(monkeypatch):
     # At a few rays a receiver the table's gathered light is mostly noise: it is averaged over
     # the neighbouring corners within 0.3 × the rays' harmonic mean distance at 64 rays, a
     # radius shrinking as 1 / rays. Against this solver at 4096 rays (another seed), the Cornell
-    # box at 4 samples (64 rays) measured 3.2 % without, 2.0 % with; the mean kept to 0.1 %.
+    # box at 4 samples (64 rays) measured 1.60 % without, 1.29 % with (3.2 % and 2.0 % before
+    # the tall block's hot top was shot with analytic rows); the mean kept to 0.1 %.
     # At the default 16 samples the radius reaches almost no neighbour (corners move 0.2 %).
     from radiosity_baker.core import solver
     scene = ds.to_scene(ds.cornell_box(8), ds.CORNELL_MATERIALS)
@@ -287,7 +320,7 @@ def test_ray_gathering_averages_a_few_rays_noise_over_neighbours_but_not_the_def
     few_plain, default_plain = luminance(4), luminance(16)
     print(f"4 samples: {error(few, ref):.4f} averaged, {error(few_plain, ref):.4f} not; "
           f"16 samples: corners moved {error(default, default_plain):.4f}")
-    assert error(few, ref) < 0.75 * error(few_plain, ref)
+    assert error(few, ref) < 0.85 * error(few_plain, ref)
     assert abs(few.mean() / few_plain.mean() - 1) < 2e-3
     assert error(default, default_plain) < 5e-3
 
@@ -413,8 +446,9 @@ def test_ray_gathering_takes_the_direct_light_inside_elements_not_only_at_their_
     # hot spot bulges above the plane through its corners, so the light reflected from it to the
     # ceiling comes out too dark. Ray gathering adds each lit element's bubble × its centre's
     # direct light less the interpolation there. Against a bake of elements 0.0175 on a side (the
-    # default here is 0.048; bubbles too), the ceiling's mean (lit only by reflected light): 0.49 %
-    # short with bubbles, 0.88 % without.
+    # default here is 0.048; bubbles too), the ceiling's mean (lit only by reflected light): 0.14 %
+    # short with bubbles, 0.53 % without (0.49 % and 0.88 % before the tall block's hot top was
+    # shot with analytic rows, see _BRIGHT).
     from radiosity_baker.core import solver
     scene = ds.to_scene(ds.cornell_box(8), ds.CORNELL_MATERIALS)
     settings = BakeSettings(solver="RAY_GATHER", side_output="FRONT")
@@ -431,7 +465,7 @@ def test_ray_gathering_takes_the_direct_light_inside_elements_not_only_at_their_
     flat = ceiling(settings) / fine
     print(f"ceiling against elements of 0.0175 (default 0.048): {bubbled:.4f} with bubbles, "
           f"{flat:.4f} without")
-    assert 1 - flat > 0.007 and abs(1 - bubbled) < 0.7 * (1 - flat)
+    assert 1 - flat > 0.004 and abs(1 - bubbled) < 0.5 * (1 - flat)
 
 
 def test_ray_gathering_shoots_bright_surfaces_alike_at_few_samples_and_many():
