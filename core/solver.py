@@ -2538,8 +2538,8 @@ def _ray_gathering(ctx, settings):
 #: shade's inside, and what stands close under a ceiling light — the four faces of the Cornell
 #: box's tall block's top, 22 cm under its lamp, gathered through the table, were noise on every
 #: wall and the ceiling (at 10×, none of them: 16 samples 1.31 % off Cycles, 4 samples 2.10 %;
-#: at 4× 0.87 % and 1.39 %; at 2×, more faces, 0.96 %; boxes, office and floor plan choose the
-#: same) …
+#: at 4× 0.87 % and 1.39 %; at 2×, more faces, 0.96 %; boxes and office choose the same, the
+#: floor plan a few more: 85.3 → 85.8 M rays, the same time) …
 _BRIGHT = 4.0
 #: … the brightest first, up to this many patches; their rows carry coefficients on each
 #: element's corners (:meth:`_Rows._far_field`), as a hot spot's visible part is not its mean.
