@@ -2286,9 +2286,10 @@ def _ray_gathering(ctx, settings):
        gather casts ``16 × visibility_samples`` cosine-weighted rays once — a rank-1 lattice,
        randomly shifted for each (:func:`_lattice`), from a hair farther inside its face than
        the emitters' rows (``Tolerances.gather_inset``: a concave edge's last millimetre) —
-       (batched Embree passes on both threads); each hit adds 1/rays × its interpolation weights on the corners of the
-       element it lands in (:meth:`_Rows.ray_corner_table`) — a sparse table of the receivers'
-       form factors to the corners' radiance, colour-free like every row. A hit on a lit
+       (batched Embree passes on both threads); each hit adds 1/rays × its interpolation
+       weights on the corners of the element it lands in (:meth:`_Rows.ray_corner_table`) — a
+       sparse table of the receivers' form factors to the corners' radiance, colour-free like
+       every row. A hit on a lit
        element also takes its bubble (:data:`_BUBBLE_LIGHT_SAMPLES`): the emitters' direct light
        inside it is not its corners' interpolation.
     3. Jacobi sweeps of the reflected light L_r = B + S(K L_r) through that table (emission
