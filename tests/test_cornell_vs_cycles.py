@@ -9,7 +9,7 @@ luminance relative RMSE over all corners (the engine issue's figure); the refere
 import numpy as np
 import pytest
 
-from conftest import corner_radiance, relative_rmse
+from conftest import corner_radiance, luminance, relative_rmse
 import cycles_oracle
 
 pytestmark = pytest.mark.cycles
@@ -135,9 +135,8 @@ def test_cornell_room_edges_are_not_darker_than_cycles(fresh_blend):
         # The concave edges only: not the open front (y = 0), not the floor's (z = 0).
         edge = on_edge & ~np.isclose(p[:, 1], 0.0, atol=1e-3) & ~np.isclose(p[:, 2], 0.0,
                                                                             atol=1e-3)
-        lum = np.array([0.2126, 0.7152, 0.0722])
-        ours_sum += float((corner_radiance(o)[edge] @ lum).sum())
-        ref_sum += float((ref[o.name][edge] @ lum).sum())
+        ours_sum += float(luminance(corner_radiance(o)[edge]).sum())
+        ref_sum += float(luminance(ref[o.name][edge]).sum())
         count += int(edge.sum())
     ratio = ours_sum / ref_sum
     print(f"Cornell room edges: {count} corners, ours / Cycles {ratio:.4f}")

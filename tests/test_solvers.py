@@ -236,6 +236,20 @@ def test_ray_gathering_shoots_a_lamp_shades_inside_as_progressive_refinement_doe
     assert err_shot < 0.08, err_shot
 
 
+def _cornell_seed_spread():
+    """(luminance relative RMSE between ray-gathering bakes of the Cornell box at seeds 0 and 1
+    over every corner but the light's, the seed-1 bake's result) at the default 16 samples."""
+    scene = ds.to_scene(ds.cornell_box(8), ds.CORNELL_MATERIALS)
+    light = list(ds.CORNELL_MATERIALS).index("Light")
+    runs = []
+    for seed in (0, 1):
+        r = bake_scene(scene, BakeSettings(solver="RAY_GATHER", seed=seed, side_output="FRONT"))
+        g = r.scene.geometry
+        keep = (g.faces >= 0) & (np.asarray(g.face_material) != light)[:, None]
+        runs.append(r.corner_radiance[keep])
+    return rel_rmse(*runs), r
+
+
 def test_ray_gathering_casts_a_shifted_lattice_with_less_noise_than_jittered_strata(monkeypatch):
     # Every receiver's gather rays are one rank-1 lattice, shifted at random for each receiver
     # (randomised quasi-Monte Carlo): two seeds of the Cornell box at the default 16 samples
@@ -244,21 +258,9 @@ def test_ray_gathering_casts_a_shifted_lattice_with_less_noise_than_jittered_str
     # hot top under the light was shot with analytic rows, see _BRIGHT).
     from radiosity_baker.core import solver
     from radiosity_baker.core.formfactor import stratified_unit_square
-    scene = ds.to_scene(ds.cornell_box(8), ds.CORNELL_MATERIALS)
-    light = list(ds.CORNELL_MATERIALS).index("Light")
-
-    def spread():
-        runs = []
-        for seed in (0, 1):
-            r = bake_scene(scene, BakeSettings(solver="RAY_GATHER", seed=seed, side_output="FRONT"))
-            g = r.scene.geometry
-            keep = (g.faces >= 0) & (np.asarray(g.face_material) != light)[:, None]
-            runs.append(r.corner_radiance[keep])
-        return rel_rmse(*runs)
-
-    lattice = spread()
+    lattice, _ = _cornell_seed_spread()
     monkeypatch.setattr(solver, "_lattice", lambda n: stratified_unit_square(n, np.random.default_rng(n)))
-    jittered = spread()
+    jittered, _ = _cornell_seed_spread()
     assert lattice < 0.75 * jittered, (lattice, jittered)
 
 
@@ -268,28 +270,20 @@ def test_ray_gathering_shoots_the_hot_top_of_a_block_under_a_ceiling_light(monke
     # on it. Two seeds at the default 16 samples (luminance RMSE over the corners, the light left
     # out) measured 0.89 % apart with them shot, 1.7 % with them gathered (_BRIGHT 10, before).
     from radiosity_baker.core import solver
-    scene = ds.to_scene(ds.cornell_box(8), ds.CORNELL_MATERIALS)
-    light = list(ds.CORNELL_MATERIALS).index("Light")
     chosen = []
-    spy = solver._bright_patches
-    monkeypatch.setattr(solver, "_bright_patches", lambda *a, **k: chosen.append(spy(*a, **k))
-                        or chosen[-1])
+    bright_patches = solver._bright_patches
 
-    def spread():
-        runs = []
-        for seed in (0, 1):
-            r = bake_scene(scene, BakeSettings(solver="RAY_GATHER", seed=seed, side_output="FRONT"))
-            g = r.scene.geometry
-            keep = (g.faces >= 0) & (np.asarray(g.face_material) != light)[:, None]
-            runs.append(r.corner_radiance[keep])
-        return rel_rmse(*runs), r
+    def spy(*args, **kwargs):
+        chosen.append(bright_patches(*args, **kwargs))
+        return chosen[-1]
 
-    shot, r = spread()
+    monkeypatch.setattr(solver, "_bright_patches", spy)
+    shot, r = _cornell_seed_spread()
     g = r.scene.geometry
     objects = g.face_object[r.hierarchy.patch_face[chosen[-1]]]
     assert len(objects) and (objects == list(g.object_names).index("TallBlock")).all(), objects
     monkeypatch.setattr(solver, "_BRIGHT", 10.0)
-    gathered, _ = spread()
+    gathered, _ = _cornell_seed_spread()
     assert shot < 0.7 * gathered, (shot, gathered)
 
 
