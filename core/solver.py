@@ -2443,8 +2443,8 @@ def _ray_gathering(ctx, settings):
     if "secondary" not in saved:
         saved["secondary"] = _bright_patches(h, np.where(saved["sends"], geo, 0.0), ctx.w)
     second = saved["secondary"]
-    D = np.zeros((R, 3))                  # their first-bounce radiance, which the rows carry
-    inc_s = np.zeros((R, 3))
+    theirs = np.zeros(0, np.int64)        # their corners: the rows carry what these hold
+    bright_rows = None
     if len(second):
         todo = np.array([p for p in second if int(p) not in em_rows], np.int64)
         for a in range(0, len(todo), batch):
@@ -2452,16 +2452,26 @@ def _ray_gathering(ctx, settings):
                                            fraction=0.2, message="bright surfaces")
             em_rows.update(zip((int(p) for p in todo[a:a + batch]), got))
         mine = np.isin(h.element_patch, second)
-        corner_b = np.where(mine[:, None, None], B[ev], 0.0) * valid
         theirs = np.unique(ev[mine][w[mine] > 0])
-        D[theirs] = B[theirs]
-        inc_s = (yield from in_background(_incident, [em_rows[int(p)] for p in second], corner_b,
-                                          w, reachable, ev, R, fraction=0.2,
-                                          message="bright surfaces"))[rep][cluster]
+        bright_rows = [em_rows[int(p)] for p in second]
+        bright_valid = np.where(mine[:, None, None], valid, 0.0)
         rows.computed += len(todo)
+
+    def bright(Lr):
+        """The bright surfaces' radiance ``Lr`` on their corners, 0 elsewhere (R, 3), and what
+        their rows bring every receiver (R, 3) — all of it, every sweep: what the table would
+        gather of them is the first bounce's noise again, a lamp shade's inside lit by its own
+        other side (Office RG 64: ±10 % spots on every wall that sees into the shade)."""
+        D = np.zeros((R, 3))
+        if bright_rows is None:
+            return D, 0.0
+        D[theirs] = Lr[theirs]
+        return D, _incident(bright_rows, Lr[ev] * bright_valid, w, reachable, ev, R)[rep][cluster]
+
     Lr = B.copy()
 
     def residual(Lr):
+        D, inc_s = bright(Lr)
         KL = incident(Lr - D) + inc_s
         return KL, B + _scatter(h, KL, twin) - Lr
 
@@ -2517,7 +2527,8 @@ def _ray_gathering(ctx, settings):
     if smooth is not None:
         # The table's gathered light, averaged over neighbouring clusters where its noise is
         # larger than its detail (:func:`_smoothing`); the emitters' direct light stays sharp.
-        x = _table_incident(table, final - emission + table_emission - D, len(rep), rows.pool)
+        x = _table_incident(table, final - emission + table_emission - bright(final - emission)[0],
+                            len(rep), rows.pool)
         final = final + _scatter(h, (_smoothed(smooth, x) - x)[cluster], twin)
     contact = saved.get("contact")
     if contact is not None and not limited:

@@ -236,6 +236,20 @@ def test_ray_gathering_shoots_a_lamp_shades_inside_as_progressive_refinement_doe
     assert err_shot < 0.08, err_shot
 
 
+def test_ray_gathering_shoots_every_bounce_of_a_lamp_shades_inside():
+    # The shade's inside sees its own other side: its second bounce is still some 25 × the
+    # room's mean radiance. When only the first bounce went out through the analytic rows and
+    # the table gathered the rest, every wall that sees into the shade had spots ±10 % apart
+    # from one seed to the next. The rows now carry all of the shade's light, every sweep.
+    # Two seeds at the default 16 samples: 1.5 % apart (5.4 % with the first bounce only).
+    scene = _office_with_its_lamp()
+    runs = [inner_corners(bake_scene(scene, BakeSettings(solver="RAY_GATHER", seed=seed,
+                                                         side_output="FRONT")))
+            for seed in (0, 1)]
+    spread = rel_rmse(*runs)
+    assert spread < 0.025, spread
+
+
 def _cornell_seed_spread():
     """(luminance relative RMSE between ray-gathering bakes of the Cornell box at seeds 0 and 1
     over every corner but the light's, the seed-1 bake's result) at the default 16 samples."""
