@@ -404,6 +404,48 @@ def _split_mask(h, radiance, settings):
     return out
 
 
+#: An element is split before the solve while it is more than this many times as large as the
+#: gap between it and a surface facing it (the ceiling above a luminaire's housing 1 cm under
+#: it): light enters such a slot at its rims and dies within a few gaps of them, and a coarse
+#: element's corners — all on the rims — spread the rims' light over its dark middle (the
+#: office's ceiling there: 0.04 against Cycles' 0.001, 35 × too bright at 80 corners) …
+_SLOT_RATIO = 8.0
+#: At most this many levels (each halves an element's edges).
+_SLOT_LEVELS = 2
+#: … unless the gap is under this fraction of the element (a block standing on the floor:
+#: the contact lines have their own treatment, and the covered floor is never seen).
+_SLOT_CONTACT = 1e-3
+
+
+def _slot_mask(h, caster, tol):
+    """Side-0 elements (E0,) bool to split: their front side faces the front side of another
+    surface across a gap narrower than their size / :data:`_SLOT_RATIO` — probed by one ray
+    along the normal from the centre and from halfway to each corner. Inner sides of closed
+    objects (back sides) never count; elements at the grid's depth neither."""
+    E0 = h.n_elements // 2
+    ev = h.element_vertices[:E0]
+    nv = h.element_nverts[:E0]
+    pos = h.receiver_position[ev]                                         # (E0, 4, 3)
+    pos = np.where((np.arange(4)[None, :] < nv[:, None])[..., None], pos, pos[:, :1])
+    centre = np.where((nv == 4)[:, None], pos.mean(axis=1), pos[:, :3].mean(axis=1))
+    normal = h.receiver_normal[ev[:, 0]]
+    probes = np.concatenate([centre[:, None], 0.5 * (centre[:, None] + pos)], axis=1)  # (E0, 5, 3)
+    offset = tol.ray_offset * h.diagonal
+    org = (probes + normal[:, None] * offset).reshape(-1, 3)
+    dirs = np.repeat(normal, 5, axis=0)
+    prim, t = caster.intersect(org, dirs)
+    tris, _ = h.grid.triangles()
+    hit = prim >= 0
+    n_hit = np.zeros((len(prim), 3))
+    tri = tris[prim[hit]]
+    n_hit[hit] = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    facing = hit & (np.einsum("ij,ij->i", n_hit, dirs) < 0)
+    gap = np.where(facing, t, np.inf).reshape(E0, 5).min(axis=1)
+    size = np.sqrt(h.element_area[:E0])
+    return (gap * _SLOT_RATIO < size) & (gap > _SLOT_CONTACT * size) & \
+        (h.leaves.level < h.grid.depth)
+
+
 def _scatter_direct(h, receivers, e_direct):
     """Exitant radiance at ``receivers`` from their direct irradiance alone (both sides)."""
     full = np.zeros((h.n_receivers, 3))
@@ -585,6 +627,12 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     # The cache holds the hierarchy the solve ran on; outputs that refine after the solve
     # (element outputs) are not relit from it.
     keep = keep_cache and not settings.element_output
+    # Narrow slots (_SLOT_RATIO): refined by the geometry alone, before any light.
+    for _ in range(min(settings.max_depth, _SLOT_LEVELS)):
+        split = _slot_mask(h, caster, tol)
+        if not split.any():
+            break
+        h = refine(scene, h, split, tol).hierarchy
     rows = form_factor_rows(h, caster, settings, tol) if keep else None
     new_cache = None
 

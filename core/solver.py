@@ -628,18 +628,21 @@ class _Rows:
         return np.concatenate(recv_all), np.concatenate(elem_all), np.concatenate(val_all)
 
     def ray_openness(self, receivers, rays, seed_salt=17):
-        """Three (len(receivers),) shares of ``rays`` cosine-weighted rays from each receiver: of
+        """Four (len(receivers),) shares of ``rays`` cosine-weighted rays from each receiver: of
         those that hit a surface's front or leave the scene (low for a receiver enclosed by
         backs — the floor under a block, the inside of a closed object — which no light can
-        reach), of those that hit anything (0 for a wall's outer side: nothing to gather), and
-        of those that hit a face that does not emit (0 for a ceiling's top side round its lamp:
-        its light only meets the lamp, or leaves)."""
+        reach), of those that hit anything (0 for a wall's outer side: nothing to gather), of
+        those that hit a face that does not emit (0 for a ceiling's top side round its lamp:
+        its light only meets the lamp, or leaves), and the first again with an emitting back
+        counted as a back (low inside a luminaire's housing closed by its two-sided panel,
+        whose light nobody outside sees)."""
         h = self.h
         n = int(rays)
         rng = np.random.default_rng(self.settings.seed + seed_salt)
         out = np.zeros(len(receivers))
         hits = np.zeros(len(receivers))
         lands = np.zeros(len(receivers))
+        sealed = np.zeros(len(receivers))
         F = len(h.grid.corners)
         emits = h.patch_emission.max(axis=1) > 0
         face_emits = np.bincount(h.patch_face[emits], minlength=F) > 0
@@ -653,12 +656,13 @@ class _Rows:
             dirs = _cosine_directions(uv, self.r_normal[rr]).reshape(-1, 3)
             prim, _ = self.caster.intersect(np.repeat(self.r_origin[rr], n, axis=0), dirs)
             face = self.prim_face[np.maximum(prim, 0)]
-            back = (prim >= 0) & (np.einsum("ij,ij->i", dirs, h.grid.normal[face]) > 0) \
-                & ~back_emits[face]
+            any_back = (prim >= 0) & (np.einsum("ij,ij->i", dirs, h.grid.normal[face]) > 0)
+            back = any_back & ~back_emits[face]
             out[a:a + len(rr)] = 1.0 - back.reshape(len(rr), n).mean(axis=1)
+            sealed[a:a + len(rr)] = 1.0 - any_back.reshape(len(rr), n).mean(axis=1)
             hits[a:a + len(rr)] = (prim >= 0).reshape(len(rr), n).mean(axis=1)
             lands[a:a + len(rr)] = ((prim >= 0) & ~face_emits[face]).reshape(len(rr), n).mean(axis=1)
-        return out, hits, lands
+        return out, hits, lands, sealed
 
     def ray_corner_table(self, receivers, rays, live=None, seed_salt=11, bubble=None):
         """:meth:`ray_table` to the points the rays hit instead of whole elements: each hit
@@ -2353,7 +2357,8 @@ def _ray_gathering(ctx, settings):
             geo = geo + em_unit
     if "table" not in saved:
         n_rays = _GATHER_RAYS_PER_SAMPLE * int(settings.visibility_samples)
-        openness, hits, lands = yield from in_background(rows.ray_openness, rep, _OPENNESS_RAYS,
+        openness, hits, lands, sealed = yield from in_background(rows.ray_openness, rep,
+                                                                 _OPENNESS_RAYS,
                                                   fraction=0.2, message="casting gather rays")
         # Enclosed: most rays meet backs (under a block, inside a closed object; from in there the
         # floor under the block is a front, so "any front" would leak light in through it) — and
@@ -2367,8 +2372,9 @@ def _ray_gathering(ctx, settings):
         # at random, and its light with them.
         gatherers = np.flatnonzero((hits > 0) | _faces_scene(h, rep, rows.eps))
         # Receivers whose light lands on something (not only on a lamp) outside an enclosure
-        # (most rays meet backs: inside a closed luminaire housing, whose light nobody sees).
-        saved["sends"] = ((lands > 0) & (openness > 0.25))[cluster]
+        # (most rays meet backs: inside a closed luminaire housing, whose light nobody sees —
+        # its panel's emitting back a back too here).
+        saved["sends"] = ((lands > 0) & (sealed > 0.25))[cluster]
         # Elements whose direct light bulges or sags between their corners (_BUBBLE_LIGHT_SAMPLES):
         # lit by an emitter, every corner open, not emitting themselves.
         saved["bubble"] = bubble = None

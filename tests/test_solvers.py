@@ -250,6 +250,25 @@ def test_ray_gathering_shoots_every_bounce_of_a_lamp_shades_inside():
     assert spread < 0.025, spread
 
 
+def test_a_narrow_slot_is_dark_inside_as_in_cycles():
+    # The office's luminaire housings hang 1 cm under the ceiling: light enters the slot at its
+    # rims and dies within a few centimetres. Its coarse elements had every corner on a rim,
+    # so their interpolation spread the rims' light over the slot: the ceiling's corners above
+    # a housing, 10 cm in, came out 0.22 × the ceiling's mean (Cycles: 0.003). Elements facing
+    # another surface across a gap under an eighth of their size are split before the solve
+    # (pipeline._SLOT_RATIO): 0.017 ×.
+    scene = _office_with_its_lamp(resolution=4)
+    r = bake_scene(scene, BakeSettings(solver="RAY_GATHER", side_output="FRONT"))
+    g = r.scene.geometry
+    ceiling = np.flatnonzero(g.face_object == list(g.object_names).index("Ceiling"))
+    pos = g.vertices[g.faces[ceiling]]                                    # (f, 4, 3)
+    lum = r.corner_radiance[ceiling] @ LUMINANCE                          # (f, 4)
+    real = g.faces[ceiling] >= 0
+    inside = real & (np.abs(pos[..., 1] - 1.25) < 1e-6) & (pos[..., 0] > 1.95) & (pos[..., 0] < 3.05)
+    assert inside.sum() == 20
+    assert lum[inside].max() < 0.05 * lum[real].mean(), lum[inside].max() / lum[real].mean()
+
+
 def _cornell_seed_spread():
     """(luminance relative RMSE between ray-gathering bakes of the Cornell box at seeds 0 and 1
     over every corner but the light's, the seed-1 bake's result) at the default 16 samples."""
