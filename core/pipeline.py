@@ -408,13 +408,15 @@ def _split_mask(h, radiance, settings):
 #: gap between it and a surface facing it (the ceiling above a luminaire's housing 1 cm under
 #: it): light enters such a slot at its rims and dies within a few gaps of them, and a coarse
 #: element's corners — all on the rims — spread the rims' light over its dark middle (the
-#: office's ceiling there: 0.04 against Cycles' 0.001, 35 × too bright at 80 corners) …
+#: office's ceiling there: 0.04 against Cycles' 0.001, 35 × too bright at 80 corners; with a
+#: ratio of 4, three levels there) …
 _SLOT_RATIO = 8.0
-#: At most this many levels (each halves an element's edges).
-_SLOT_LEVELS = 2
 #: … unless the gap is under this fraction of the element (a block standing on the floor:
 #: the contact lines have their own treatment, and the covered floor is never seen).
 _SLOT_CONTACT = 1e-3
+#: At most this many levels (each halves an element's edges): a third took the office's slot
+#: corners closer still, but added 16 000 elements to the floor plan (+11 s there).
+_SLOT_LEVELS = 2
 
 
 def _slot_mask(h, caster, tol):

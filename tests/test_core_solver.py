@@ -132,8 +132,11 @@ def test_pairs_known_unoccluded_cast_no_rays():
     # convex room nothing stands between any two walls, so the solve casts no shadow ray at all;
     # a block inside brings the rays back for the pairs it may stand between.
     empty = bake_scene(furnace(0.5), BakeSettings(strict=True))
-    # (Only the escape probes are cast: a fixed number per patch.)
-    assert empty.report.rays == empty.solution.escape_rays and empty.report.rays_skipped > 0
+    # (Only the escape probes are cast, a fixed number per patch, and the narrow-slot probes
+    # along each element's normal before the solve, five an element.)
+    slot_probes = 5 * (empty.hierarchy.n_elements // 2)
+    assert empty.report.rays == empty.solution.escape_rays + slot_probes
+    assert empty.report.rays_skipped > 0
     specs = ds.closed_box(resolution=3) + [ds._box_on_floor("Block", -0.2, -0.2, 0.2, 0.2, 0.3)]
     specs[-1] = ds.MeshSpec("Block", specs[-1].vertices - [0, 0, 0.5], specs[-1].faces, "Box")
     blocked = bake_scene(ds.to_scene(specs, {"Box": ((0.5,) * 3, (1.0,) * 3)}))
