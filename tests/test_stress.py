@@ -174,8 +174,10 @@ def lamp_room():
 def clean_room():
     """The ceiling-lit room: the reference the rooms with defects are compared with."""
     result = bake_scene(room_scene(ceiling_lit_specs(), le=1.0), settings())
-    # No shadow rays: only the escape probes (a fixed number per patch) are cast.
-    assert result.report.rays == result.solution.escape_rays
+    # No shadow rays: only the escape probes (a fixed number per patch) and the narrow-slot
+    # probes (five an element) are cast.
+    slot_probes = 5 * (result.hierarchy.n_elements // 2)
+    assert result.report.rays == result.solution.escape_rays + slot_probes
     return result
 
 
