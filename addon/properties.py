@@ -65,8 +65,7 @@ def setting_props():
         "solver": EnumProperty(
             name="Solver", description="How the light is spread once the form factors are known",
             items=[("AUTO", "Automatic", "Gauss-Seidel where the full matrix fits the memory "
-                    "budget, ray gathering for large scenes of many small faces, progressive "
-                    "refinement otherwise"),
+                    "budget, ray gathering otherwise"),
                    ("PROGRESSIVE", "Progressive", "Shoot the brightest patches first (Cohen et "
                     "al. 1988): cost follows the patches, memory stays small"),
                    ("GAUSS_SEIDEL", "Gauss-Seidel", "Gather with the full matrix, updating in "
@@ -82,7 +81,7 @@ def setting_props():
             default=_DEFAULT.overshoot),
         "matrix_budget_mb": FloatProperty(
             name="Matrix Memory", description="Memory the full-matrix solvers may use, "
-            "in MB; Automatic picks progressive above it", default=_DEFAULT.matrix_budget_mb,
+            "in MB; Automatic picks ray gathering above it", default=_DEFAULT.matrix_budget_mb,
             min=0.0, soft_max=8192.0, precision=0),
         "max_shots": IntProperty(name="Max Shots", description="Hard limit on patches shot",
                                  default=_DEFAULT.max_shots, min=1),

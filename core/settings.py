@@ -81,8 +81,7 @@ class BakeSettings:
         receiver matrix), ``"RAY_GATHER"`` (emitters shoot once with the analytic rows, then
         Jacobi sweeps through a sparse table of ``16 × visibility_samples`` cosine rays cast once
         from every receiver: cost and memory linear in the scene), or ``"AUTO"``: Gauss-Seidel
-        where that matrix fits ``matrix_budget_mb``, ray gathering past
-        ``solver.RAY_GATHER_PAIRS`` patch × receiver pairs, progressive otherwise.
+        where that matrix fits ``matrix_budget_mb``, ray gathering otherwise.
     matrix_budget_mb : float
         Memory the full-matrix solvers may use (8 bytes × receivers²).
     overshoot : bool

@@ -104,7 +104,7 @@ def test_auto_picks_gauss_seidel_only_where_the_matrix_fits():
     small = bake_scene(scene, BakeSettings(unshot_threshold=0.05))
     assert small.report.solver == "GAUSS_SEIDEL"
     tiny_budget = bake_scene(scene, BakeSettings(unshot_threshold=0.05, matrix_budget_mb=0.01))
-    assert tiny_budget.report.solver == "PROGRESSIVE"
+    assert tiny_budget.report.solver == "RAY_GATHER"
 
 
 def open_box(rho):
