@@ -1463,8 +1463,8 @@ def choose_solver(h, settings):
     full matrix fits ``settings.matrix_budget_mb``, ray gathering otherwise. Why not progressive
     refinement (AUTO's choice up to 5 × 10⁸ patch × receiver pairs before): on every scene of
     ``bench.speed`` ray gathering at its default 16 samples is both faster and closer to Cycles —
-    the Cornell box 0.89 % off in 0.6 s against 1.78 % in 4.5 s, the office 2.6 % in 2.1 s
-    against 2.6 % in 20 s, the boxes 1.50 % in 0.7 s against 1.58 % in 4.9 s."""
+    the Cornell box 0.89 % off in 0.6 s against 1.78 % in 4.8 s, the office 2.59 % in 1.8 s
+    against 2.67 % in 17 s, the boxes 1.50 % in 0.7 s against 1.58 % in 4.9 s."""
     if settings.solver != "AUTO":
         return settings.solver
     if matrix_bytes(h) <= settings.matrix_budget_mb * 2 ** 20:
