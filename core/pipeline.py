@@ -419,7 +419,7 @@ _SLOT_CONTACT = 1e-3
 _SLOT_LEVELS = 2
 
 
-def _slot_mask(h, caster, tol):
+def _slot_mask(h, caster, tris, tol):
     """Side-0 elements (E0,) bool to split: their front side faces the front side of another
     surface across a gap narrower than their size / :data:`_SLOT_RATIO` — probed by one ray
     along the normal from the centre and from halfway to each corner. Inner sides of closed
@@ -435,8 +435,7 @@ def _slot_mask(h, caster, tol):
     offset = tol.ray_offset * h.diagonal
     org = (probes + normal[:, None] * offset).reshape(-1, 3)
     dirs = np.repeat(normal, 5, axis=0)
-    prim, t = caster.intersect(org, dirs)
-    tris, _ = h.grid.triangles()
+    prim, t = caster.intersect(org, dirs)          # ``tris``: the caster's triangles
     hit = prim >= 0
     n_hit = np.zeros((len(prim), 3))
     tri = tris[prim[hit]]
@@ -631,7 +630,7 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     keep = keep_cache and not settings.element_output
     # Narrow slots (_SLOT_RATIO): refined by the geometry alone, before any light.
     for _ in range(min(settings.max_depth, _SLOT_LEVELS)):
-        split = _slot_mask(h, caster, tol)
+        split = _slot_mask(h, caster, tris, tol)
         if not split.any():
             break
         h = refine(scene, h, split, tol).hierarchy

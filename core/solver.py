@@ -2455,24 +2455,29 @@ def _ray_gathering(ctx, settings):
         theirs = np.unique(ev[mine][w[mine] > 0])
         bright_rows = [em_rows[int(p)] for p in second]
         bright_valid = np.where(mine[:, None, None], valid, 0.0)
+        bright_elements = np.flatnonzero(mine)
         rows.computed += len(todo)
 
-    def bright(Lr):
-        """The bright surfaces' radiance ``Lr`` on their corners, 0 elsewhere (R, 3), and what
-        their rows bring every receiver (R, 3) — all of it, every sweep: what the table would
-        gather of them is the first bounce's noise again, a lamp shade's inside lit by its own
-        other side (Office RG 64: ±10 % spots on every wall that sees into the shade)."""
+    def on_bright(Lr):
+        """The bright surfaces' radiance ``Lr`` on their corners, 0 elsewhere (R, 3)."""
         D = np.zeros((R, 3))
-        if bright_rows is None:
-            return D, 0.0
         D[theirs] = Lr[theirs]
-        return D, _incident(bright_rows, Lr[ev] * bright_valid, w, reachable, ev, R)[rep][cluster]
+        return D
+
+    def from_bright(Lr):
+        """What the bright surfaces' rows bring every receiver (R, 3) of their radiance ``Lr`` —
+        all of it, every sweep: what the table would gather of them is the first bounce's noise
+        again, a lamp shade's inside lit by its own other side (Office RG 64: ±10 % spots on
+        every wall that sees into the shade)."""
+        if bright_rows is None:
+            return 0.0
+        return _incident(bright_rows, Lr[ev] * bright_valid, w, reachable, ev, R,
+                         elements=bright_elements)[rep][cluster]
 
     Lr = B.copy()
 
     def residual(Lr):
-        D, inc_s = bright(Lr)
-        KL = incident(Lr - D) + inc_s
+        KL = incident(Lr - on_bright(Lr)) + from_bright(Lr)
         return KL, B + _scatter(h, KL, twin) - Lr
 
     KL, res = residual(Lr)
@@ -2527,7 +2532,7 @@ def _ray_gathering(ctx, settings):
     if smooth is not None:
         # The table's gathered light, averaged over neighbouring clusters where its noise is
         # larger than its detail (:func:`_smoothing`); the emitters' direct light stays sharp.
-        x = _table_incident(table, final - emission + table_emission - bright(final - emission)[0],
+        x = _table_incident(table, final - emission + table_emission - on_bright(final - emission),
                             len(rep), rows.pool)
         final = final + _scatter(h, (_smoothed(smooth, x) - x)[cluster], twin)
     contact = saved.get("contact")
