@@ -58,6 +58,29 @@ _PAIR_CHUNK = 1 << 16
 _STEP_ENTRIES = 1 << 25
 #: Most (pair, element) entries the far field expands at once (memory: ~100 bytes each).
 _EXPAND_CHUNK = 1 << 21
+#: Rows over this many candidate receivers or more first look at what each shooter can see (see
+#: :meth:`_Rows._reach_maps`): the pairs it cannot get no form factor and no visibility rays.
+#: Why: a lamp's rows on a floor of 20 rooms went to every receiver of every room, each pair
+#: paying its analytic form factor and probe rays only to find it behind a wall (the bench's
+#: floor plan: the 256 bright patches' rows 17.6 s, the lamps' 11.7 s, for 1.6 M entries; with
+#: the maps 6.4 and 5.8 s, and 0.003 % of the rows' form factors left out) — work that grows
+#: with the square of the floor. (The office, 18 000 receivers, is below it: its rows are the
+#: same, ray for ray.)
+_REACH_MIN = 1 << 15
+#: The depth maps' cells across the disc of the shooter's hemisphere (Lambert's equal-area
+#: projection: 0.044–0.0625 rad a cell); at 48, 0.06 % of the bright rows' form factors were left
+#: out, at 64 0.000 % …
+_REACH_RES = 64
+#: … each cell holding the deepest hit of the (2k + 1)² cells around it, k = _REACH_DILATE …
+_REACH_DILATE = 1
+#: … and a receiver is seen where it is no farther than this share beyond that depth, plus
+#: _REACH_SLACK × the scene's diagonal, from any of the five origins (centre and corners).
+_REACH_MARGIN = 0.05
+_REACH_SLACK = 1e-3
+#: The voxels (this share of the scene's diagonal) the rays land in, with their neighbours, hold
+#: the candidates the maps test (a shooter's receivers lie where its rays land): the facing test
+#: and the maps' then cost the visible part of the floor, not all of it.
+_REACH_VOXEL = 1.0 / 64
 #: Cosine-weighted rays per patch that measure how much of its light leaves the scene.
 _ESCAPE_RAYS = 32
 #: A pair is near-field when the receiver is closer to the patch centroid than this many patch
@@ -1244,6 +1267,109 @@ class _Rows:
             keep = val > 0
         return far[pair[keep]], elem[keep], val[keep]
 
+    def _reach_maps(self, shooters):
+        """Depth maps of what each of ``shooters``' fronts sees, from five origins on it (its
+        centre and corners, just inside): ``(origins (s, 5, 3), frames (s, 3, 3), depth (s, 5,
+        N, N), near (X, Y, Z) bool)``. A cell's depth is the farthest hit of its own and its
+        neighbours' rays (one through each cell's centre; ∞ where a ray leaves the scene);
+        ``near`` marks the voxels of :attr:`_voxels` that any of the shooters' rays land in or
+        next to, or that lie within _NEAR patch sizes of one. The maps draw no random numbers:
+        the same geometry gets the same maps."""
+        h = self.h
+        N = _REACH_RES
+        poly = h.patch_polygon[shooters]
+        n_s = h.patch_normal[shooters]
+        quad = h.patch_is_quad[shooters]
+        centre = np.where(quad[:, None], poly.mean(axis=1), poly[:, :3].mean(axis=1))
+        corners = poly + 0.02 * (centre[:, None, :] - poly)
+        # A triangle's 4th corner repeats its first.
+        origins = np.concatenate([centre[:, None, :], corners], axis=1) + self.offset * n_s[:, None]
+        frames = local_frames(n_s)                                   # rows t, b, n
+        c = (np.arange(N) + 0.5) * (2.0 / N) - 1.0
+        x, y = np.meshgrid(c, c, indexing="ij")                      # [i, j] ↔ (x, y)
+        # Lambert's azimuthal equal-area projection, scaled to the unit disc: (x, y) = (t, b) /
+        # √(1 + n) for a unit direction (t, b, n) — a cell spans 0.044 rad at the pole, 0.0625
+        # at the horizon (Malley's, the cosine-weighted one: 0.031 and ~1 rad).
+        rho2 = np.minimum(x * x + y * y, 0.998)
+        scale = np.sqrt((2.0 - rho2) / np.maximum(x * x + y * y, 1e-300)) * np.sqrt(rho2)
+        local = np.stack([x * scale, y * scale, 1.0 - rho2], axis=-1).reshape(-1, 3)
+        dirs = np.einsum("ck,skj->scj", local, frames)               # (s, N², 3)
+        o = np.broadcast_to(origins[:, :, None, :], (len(shooters), 5, N * N, 3))
+        d = np.broadcast_to(dirs[:, None], o.shape)
+        prim, t = self.caster.intersect(o.reshape(-1, 3), d.reshape(-1, 3))
+        t = np.where(prim < 0, np.inf, t).reshape(len(shooters), 5, N, N)
+        k = _REACH_DILATE
+        pad = np.pad(t, ((0, 0), (0, 0), (k, k), (k, k)), mode="edge")
+        depth = np.max([pad[:, :, a:a + N, b:b + N] for a in range(2 * k + 1)
+                        for b in range(2 * k + 1)], axis=0)
+        # The voxels their rays land in, with their neighbours, and those within _NEAR patch
+        # sizes of each shooter: only receivers there are candidates. (A ray that leaves the
+        # scene passes no receiver; receivers a shooter sees lie where its rays land.)
+        lo, v, dims = self._voxels
+        hit = prim >= 0
+        end = (o.reshape(-1, 3)[hit] + d.reshape(-1, 3)[hit] * t.reshape(-1)[hit, None])
+        keys = np.clip(((end - lo) / v).astype(np.int64), 0, dims - 1)
+        grid = np.zeros(dims, bool)
+        grid[keys[:, 0], keys[:, 1], keys[:, 2]] = True
+        for c_, r_ in zip(centre, _NEAR * h.patch_size[shooters]):
+            a = np.clip(((c_ - r_ - lo) / v).astype(np.int64), 0, dims - 1)
+            b = np.clip(((c_ + r_ - lo) / v).astype(np.int64), 0, dims - 1) + 1
+            grid[a[0]:b[0], a[1]:b[1], a[2]:b[2]] = True
+        pad = np.pad(grid, 1)
+        near = np.zeros_like(grid)
+        X, Y, Z = dims
+        for a in range(3):
+            for b in range(3):
+                for c_ in range(3):
+                    near |= pad[a:a + X, b:b + Y, c_:c_ + Z]
+        return origins, frames, depth, near
+
+    @cached_property
+    def _voxels(self):
+        """(lo (3,), size, dims (3,)): the grid of _REACH_VOXEL × the scene's diagonal over the
+        receivers that :meth:`_reach_maps` marks."""
+        lo = self.r_point.min(axis=0)
+        v = max(_REACH_VOXEL * self.h.diagonal, 1e-9)
+        dims = np.maximum(((self.r_point.max(axis=0) - lo) / v).astype(np.int64) + 1, 1)
+        return lo, v, dims
+
+    def _near_voxels(self, maps, cand):
+        """``cand`` (receivers) in the voxels that ``maps`` (:meth:`_reach_maps`) mark."""
+        lo, v, dims = self._voxels
+        keys = np.clip(((self.r_point[cand] - lo) / v).astype(np.int64), 0, dims - 1)
+        return cand[maps[3][keys[:, 0], keys[:, 1], keys[:, 2]]]
+
+    def _in_reach(self, maps, shooters, r_idx, s_loc):
+        """(p,) bool: which pairs (receiver ``r_idx``, shooter ``s_loc``, sorted by shooter)
+        the shooter's depth maps (:meth:`_reach_maps`) see — or that lie within _NEAR patch
+        sizes of it. The centre's map first; the corners' for the pairs it does not see."""
+        origins, frames, depth, _ = maps
+        N = _REACH_RES
+        size = self.h.patch_size[shooters]
+        slack = _REACH_SLACK * self.h.diagonal
+        out = np.zeros(len(r_idx), bool)
+        bounds = np.searchsorted(s_loc, np.arange(len(shooters) + 1))
+        for j in range(len(shooters)):
+            lo, hi = bounds[j], bounds[j + 1]
+            if lo == hi:
+                continue
+            pts = self.r_point[r_idx[lo:hi]]
+            todo = np.arange(hi - lo)
+            for o in range(5):
+                d = pts[todo] - origins[j, o]
+                dist = np.sqrt(np.einsum("pj,pj->p", d, d))
+                loc = d @ frames[j].T                                      # t, b, n
+                u = loc[:, :2] / np.sqrt(np.maximum(dist * (dist + loc[:, 2]), 1e-300))[:, None]
+                ij = np.clip(((u + 1.0) * (N / 2.0)).astype(np.int64), 0, N - 1)
+                ok = dist <= depth[j, o, ij[:, 0], ij[:, 1]] * (1.0 + _REACH_MARGIN) + slack
+                if o == 0:
+                    ok |= dist < _NEAR * size[j]
+                out[lo + todo[ok]] = True
+                todo = todo[~ok]
+                if not len(todo):
+                    break
+        return out
+
     def _compute_analytic(self, shooters, rng, receivers=None, corners=False):
         """Hybrid rows of ``shooters``: analytic point-to-polygon form factors × ray-cast
         visibility, far pairs by :meth:`_far_field`, near ones by :meth:`_near_field`. With
@@ -1254,14 +1380,21 @@ class _Rows:
         poly = h.patch_polygon[shooters]                       # (s, 4, 3)
         n_s = h.patch_normal[shooters]                          # (s, 3)
         cand = np.arange(h.n_receivers) if receivers is None else np.asarray(receivers, np.int64)
+        maps = self._reach_maps(shooters) if len(cand) >= _REACH_MIN else None
+        if maps is not None:
+            cand = self._near_voxels(maps, cand)
         # Receiver in front of the shooter's side; shooter partly in front of the receiver.
         d_front = self.r_point[cand] @ n_s.T - np.einsum("sj,sj->s", n_s, poly[:, 0])[None, :]
-        ndv = np.einsum("rj,skj->rsk", self.r_normal[cand], poly)
-        d_back = ndv.max(axis=2) - self.r_ndotp[cand][:, None]
+        ndv = (self.r_normal[cand] @ poly.reshape(-1, 3).T).reshape(len(cand), len(shooters), 4)
+        d_back = np.maximum(np.maximum(ndv[..., 0], ndv[..., 1]),
+                            np.maximum(ndv[..., 2], ndv[..., 3])) - self.r_ndotp[cand][:, None]
         r_idx, s_loc = np.nonzero((d_front > self.eps) & (d_back > self.eps))
         r_idx = cand[r_idx]
         order = np.argsort(s_loc, kind="stable")
         r_idx, s_loc = r_idx[order], s_loc[order]
+        if maps is not None:
+            seen = np.flatnonzero(self._in_reach(maps, shooters, r_idx, s_loc))
+            r_idx, s_loc = r_idx[seen], s_loc[seen]
 
         f = np.empty(len(r_idx))
         for a in range(0, len(r_idx), _PAIR_CHUNK):
