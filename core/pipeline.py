@@ -10,7 +10,7 @@ from .hierarchy import Hierarchy, build_hierarchy, refine, with_materials
 from .lights import direct_irradiance, light_irradiance
 from .portals import with_openings
 from .raycast import RayCaster
-from .scene import Scene, validate
+from .scene import POINT, SPOT, Scene, validate
 from .settings import BakeSettings
 from .solver import LUMINANCE, Solution, form_factor_rows, gather_steps, scatter, solve_steps
 from .steps import Step, drive, mapped, scaled
@@ -447,6 +447,37 @@ def _slot_mask(h, caster, tris, tol):
         (h.leaves.level < h.grid.depth)
 
 
+#: An element is split before the solve while it is larger than this share of its distance to
+#: a point or spot light's centre: the light's irradiance there (cos θ / d²) bulges between the
+#: corners far more than a linear interpolation follows — the inside of a lamp shade 16 cm
+#: around its bulb, 12 cm elements: 8 % under the light between two rings of corners, and what
+#: the shade sends into the room with it (the office, ray gathering at 64 samples, seeds 0 / 1:
+#: 2.39 / 2.24 % off Cycles → 2.26 / 2.19 %; at 16, 2.59 / 2.33 → 2.43 / 2.33 %; 0.3 or 0.4
+#: split more and measured no better) …
+_LIGHT_NEAR_RATIO = 0.5
+#: … at most this many levels (the office's shade needs one).
+_LIGHT_NEAR_LEVELS = 2
+
+
+def _light_near_mask(h, lights):
+    """Side-0 elements (E0,) bool to split: larger than :data:`_LIGHT_NEAR_RATIO` × their
+    centre's distance to the nearest point or spot light (by its centre, less its radius);
+    elements at the grid's depth never."""
+    E0 = h.n_elements // 2
+    near = np.isin(lights.kind, (POINT, SPOT))
+    if not near.any():
+        return np.zeros(E0, bool)
+    ev = h.element_vertices[:E0]
+    nv = h.element_nverts[:E0]
+    pos = h.receiver_position[ev]
+    centre = np.where((nv == 4)[:, None], pos.mean(axis=1), pos[:, :3].mean(axis=1))
+    d = np.full(E0, np.inf)
+    for c, r in zip(lights.position[near], lights.radius[near]):
+        d = np.minimum(d, np.linalg.norm(centre - c, axis=1) - r)
+    size = np.sqrt(h.element_area[:E0])
+    return (size > _LIGHT_NEAR_RATIO * np.maximum(d, 0.0)) & (h.leaves.level < h.grid.depth)
+
+
 def _scatter_direct(h, receivers, e_direct):
     """Exitant radiance at ``receivers`` from their direct irradiance alone (both sides)."""
     full = np.zeros((h.n_receivers, 3))
@@ -631,6 +662,12 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     # Narrow slots (_SLOT_RATIO): refined by the geometry alone, before any light.
     for _ in range(min(settings.max_depth, _SLOT_LEVELS)):
         split = _slot_mask(h, caster, tris, tol)
+        if not split.any():
+            break
+        h = refine(scene, h, split, tol).hierarchy
+    # Close to a point or spot light (_LIGHT_NEAR_RATIO): refined by the lights' placement alone.
+    for _ in range(min(settings.max_depth, _LIGHT_NEAR_LEVELS)):
+        split = _light_near_mask(h, scene.lights)
         if not split.any():
             break
         h = refine(scene, h, split, tol).hierarchy

@@ -68,3 +68,37 @@ def test_the_lamps_rows_skip_what_is_behind_walls(rows, corners, monkeypatch):
     # And the culled rows carry what the full ones do, to their probes' noise.
     a, b = _row_sums(culled, h.n_receivers), _row_sums(full, h.n_receivers)
     assert abs(a.sum() - b.sum()) < 2e-3 * b.sum()
+
+
+def test_elements_close_to_a_bulb_are_split_before_the_solve():
+    # A bulb (r = 5 cm) 16 cm above a floor of 0.25 m elements: its irradiance (cos θ / d²)
+    # bulges between corners that far apart; elements within reach are split until they are
+    # no larger than half their distance to the bulb (or at the grid's depth), far ones never.
+    from radiosity_baker.core import pipeline
+    from radiosity_baker.core.scene import POINT, Lights
+
+    specs, mats = ds.shadow_room(12, 4)
+    bulb = Lights.concat([dict(names="Bulb", kind=POINT, position=(0.5, 0.5, 0.16),
+                               direction=(0, 0, -1), axis_u=(1, 0, 0), axis_v=(0, 1, 0),
+                               power=(20.0,) * 3, radius=0.05, soft_falloff=1.0)])
+    scene = ds.to_scene(specs, mats, bulb)
+    r = drive(bake_steps(scene, BakeSettings(solver="RAY_GATHER", visibility_samples=4),
+                         keep_cache=True))
+    try:
+        h = r.cache.hierarchy
+        E0 = h.n_elements // 2
+        pos = h.receiver_position[h.element_vertices[:E0]]
+        centre = pos.mean(axis=1)
+        d = np.linalg.norm(centre - (0.5, 0.5, 0.16), axis=1) - 0.05
+        size = np.sqrt(h.element_area[:E0])
+        floor = np.abs(centre[:, 2]) < 1e-6
+        close = floor & (d < 0.3)
+        assert close.sum() > 20
+        at_depth = h.leaves.level[:E0] >= h.grid.depth
+        ok = (size <= pipeline._LIGHT_NEAR_RATIO * d + 1e-9) | at_depth
+        assert ok[close].all(), (size[close & ~ok], d[close & ~ok])
+        # Far from the bulb the floor keeps its elements: twice the size of those under it.
+        far = floor & (d > 1.0)
+        assert np.median(size[far]) >= 2 * np.median(size[floor & (d < 0.15)])
+    finally:
+        r.cache.close()
