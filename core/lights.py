@@ -89,7 +89,7 @@ _PENUMBRA_MORE = 8
 _PENUMBRA_MAX = 256
 
 
-def _visible_share(caster, origin, idx, targets, samples, rng, rotation, rim=None):
+def _visible_share(caster, origin, idx, targets, samples, rng, rotation, rim=None, weight=None):
     """(len(idx),) share of a light's sample points that each point ``idx`` sees from ``origin``;
     ``targets(sub, uv)`` gives the (len(sub), s, 3) ray ends of points ``idx[sub]`` for
     unit-square samples ``uv`` (len(sub), s, 2). Points in a penumbra are measured again with a
@@ -98,11 +98,25 @@ def _visible_share(caster, origin, idx, targets, samples, rng, rotation, rim=Non
     ``rim`` (n, 2): unit-square points on the light's outline. A point whose samples all agree
     but whose view of the outline does not is in a penumbra too: the sliver of a light that
     shows past an edge (or hides behind one) lies along its outline, where a stratified
-    pattern of 16 can miss it whole (a wall above a lamp shade, lit by the top of the bulb)."""
+    pattern of 16 can miss it whole (a wall above a lamp shade, lit by the top of the bulb).
+
+    ``weight(sub, tgt)`` (len(sub), s): each sample's weight (its cosine at the point), for a
+    weighted share — the part of a light that shows past an edge lies to one side of its centre,
+    and its cosine there is not the centre's."""
+
+    def share(sub, tgt, seen):
+        if weight is None:
+            return seen.mean(axis=1)
+        wt = weight(sub, tgt)
+        total = wt.sum(axis=1)
+        return np.where(total > 0, (seen * wt).sum(axis=1) / np.where(total > 0, total, 1.0),
+                        seen.mean(axis=1))
+
     uv = _rotated(stratified_unit_square(samples, rng), idx, rotation)
     tgt = targets(np.arange(len(idx)), uv)
-    vis = caster.visible(np.repeat(origin[idx], samples, axis=0),
-                         tgt.reshape(-1, 3)).reshape(len(idx), samples).mean(axis=1)
+    vis = share(np.arange(len(idx)), tgt,
+                caster.visible(np.repeat(origin[idx], samples, axis=0),
+                               tgt.reshape(-1, 3)).reshape(len(idx), samples))
     mixed = (vis > 0) & (vis < 1)
     if rim is not None and samples > 1:
         agree = np.flatnonzero(~mixed)
@@ -116,8 +130,8 @@ def _visible_share(caster, origin, idx, targets, samples, rng, rotation, rim=Non
     if len(part) and m > samples:
         uv = _rotated(stratified_unit_square(m, rng), idx[part], rotation)
         tgt = targets(part, uv)
-        more = caster.visible(np.repeat(origin[idx[part]], m, axis=0),
-                              tgt.reshape(-1, 3)).reshape(len(part), m).mean(axis=1)
+        more = share(part, tgt, caster.visible(np.repeat(origin[idx[part]], m, axis=0),
+                                               tgt.reshape(-1, 3)).reshape(len(part), m))
         vis[part] = more          # the coarse pattern's steps would bias the sum
     return vis
 
@@ -312,8 +326,16 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
                     xy = _disk_samples(uv.reshape(-1, 2)).reshape(uv.shape) * r
                     return c + xy[..., 0:1] * u[sub, None] + xy[..., 1:2] * v[sub, None]
 
+                def cosine(sub, tgt, idx=idx):
+                    ray = tgt - origin[idx[sub]][:, None, :]
+                    return np.maximum(np.einsum("ksj,kj->ks", ray, normals[idx[sub]]), 0.0) \
+                        / np.maximum(np.linalg.norm(ray, axis=-1), 1e-300)
+
+                # Each visible sample weighted by its own cosine (in a penumbra the visible part
+                # of the bulb is off its centre: the centre's cosine put a wall beside a lamp
+                # shade's rim 3–6 % under Cycles there, whatever the samples).
                 vis = _visible_share(caster, origin, idx, disk, samples, rng, rotation,
-                                     _rim(samples, True))
+                                     _rim(samples, True), weight=cosine)
                 # A disc across the horizon (a lamp's pole just under its bulb): each sample's
                 # own cosine, the part under the horizon dark, instead of the centre's.
                 cross = np.flatnonzero(np.abs(h[idx]) < reach[idx])
