@@ -332,8 +332,9 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
                         / np.maximum(np.linalg.norm(ray, axis=-1), 1e-300)
 
                 # Each visible sample weighted by its own cosine (in a penumbra the visible part
-                # of the bulb is off its centre: the centre's cosine put a wall beside a lamp
-                # shade's rim 3–6 % under Cycles there, whatever the samples).
+                # of the bulb is off its centre: with the centre's cosine, the share behind an
+                # edge 3 cm above a bulb came out 3–6 % under the exact integral, whatever the
+                # samples).
                 vis = _visible_share(caster, origin, idx, disk, samples, rng, rotation,
                                      _rim(samples, True), weight=cosine)
                 # A disc across the horizon (a lamp's pole just under its bulb): each sample's
@@ -342,9 +343,7 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
                 if len(cross):
                     m = max(samples, min(samples * _PENUMBRA_MORE, _PENUMBRA_MAX))
                     tgt = disk(cross, _rotated(stratified_unit_square(m, rng), idx[cross], rotation))
-                    ray = tgt - origin[idx[cross]][:, None, :]
-                    cos_s = np.maximum(np.einsum("ksj,kj->ks", ray, normals[idx[cross]]), 0.0) \
-                        / np.maximum(np.linalg.norm(ray, axis=-1), 1e-300)
+                    cos_s = cosine(cross, tgt)
                     seen = caster.visible(np.repeat(origin[idx[cross]], m, axis=0),
                                           tgt.reshape(-1, 3)).reshape(len(cross), m)
                     vis = vis * np.maximum(cos_r[idx], 0.0)
