@@ -419,18 +419,25 @@ _SLOT_CONTACT = 1e-3
 _SLOT_LEVELS = 2
 
 
+def _side0_corners(h):
+    """The side-0 elements' corners (E0, 4, 3) — a triangle's 4th repeats its first — and
+    centres (E0, 3)."""
+    E0 = h.n_elements // 2
+    nv = h.element_nverts[:E0]
+    pos = h.receiver_position[h.element_vertices[:E0]]
+    pos = np.where((np.arange(4)[None, :] < nv[:, None])[..., None], pos, pos[:, :1])
+    centre = np.where((nv == 4)[:, None], pos.mean(axis=1), pos[:, :3].mean(axis=1))
+    return pos, centre
+
+
 def _slot_mask(h, caster, tris, tol):
     """Side-0 elements (E0,) bool to split: their front side faces the front side of another
     surface across a gap narrower than their size / :data:`_SLOT_RATIO` — probed by one ray
     along the normal from the centre and from halfway to each corner. Inner sides of closed
     objects (back sides) never count; elements at the grid's depth neither."""
     E0 = h.n_elements // 2
-    ev = h.element_vertices[:E0]
-    nv = h.element_nverts[:E0]
-    pos = h.receiver_position[ev]                                         # (E0, 4, 3)
-    pos = np.where((np.arange(4)[None, :] < nv[:, None])[..., None], pos, pos[:, :1])
-    centre = np.where((nv == 4)[:, None], pos.mean(axis=1), pos[:, :3].mean(axis=1))
-    normal = h.receiver_normal[ev[:, 0]]
+    pos, centre = _side0_corners(h)
+    normal = h.receiver_normal[h.element_vertices[:E0, 0]]
     probes = np.concatenate([centre[:, None], 0.5 * (centre[:, None] + pos)], axis=1)  # (E0, 5, 3)
     offset = tol.ray_offset * h.diagonal
     org = (probes + normal[:, None] * offset).reshape(-1, 3)
@@ -467,10 +474,7 @@ def _light_near_mask(h, lights):
     near = np.isin(lights.kind, (POINT, SPOT))
     if not near.any():
         return np.zeros(E0, bool)
-    ev = h.element_vertices[:E0]
-    nv = h.element_nverts[:E0]
-    pos = h.receiver_position[ev]
-    centre = np.where((nv == 4)[:, None], pos.mean(axis=1), pos[:, :3].mean(axis=1))
+    _, centre = _side0_corners(h)
     d = np.full(E0, np.inf)
     for c, r in zip(lights.position[near], lights.radius[near]):
         d = np.minimum(d, np.linalg.norm(centre - c, axis=1) - r)

@@ -1346,6 +1346,7 @@ class _Rows:
         origins, frames, depth, _ = maps
         N = _REACH_RES
         size = self.h.patch_size[shooters]
+        quad = self.h.patch_is_quad[shooters]
         slack = _REACH_SLACK * self.h.diagonal
         out = np.zeros(len(r_idx), bool)
         bounds = np.searchsorted(s_loc, np.arange(len(shooters) + 1))
@@ -1366,8 +1367,8 @@ class _Rows:
                     ok |= dist < _NEAR * size[j]
                 out[lo + todo[ok]] = True
                 todo = todo[~ok]
-                if not len(todo):
-                    break
+                if not len(todo) or (o == 3 and not quad[j]):
+                    break                  # (a triangle's 4th corner is its first again)
         return out
 
     def _compute_analytic(self, shooters, rng, receivers=None, corners=False):
