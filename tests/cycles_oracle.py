@@ -3,13 +3,19 @@
 Cycles' bake to color attributes lands values on the wrong corners in Blender 5.x (see
 shared/docs/blender-notes.md; here even triangulated grids correlate only 0.64 with the analytic
 falloff of a point light), so the oracle bakes to an *image* instead, on a probe copy of each
-object: every triangle of a triangulated copy is cut into three tiny corner triangles (2 % of its
-edges) and four that fill the rest. Only the corner triangles get UVs — each its own 5×5-texel
-cell with its corners a hair outside three texel centres — so only they are baked. The corner's
-value is the mean of the 10 texels well inside its corner triangle: the surface averaged over the
-first ~1.5 % of each edge from the corner (0.6 % on average) — the limit from inside the face that
-Cycles' own colour-attribute bake intends, also on contact lines and in corners — with 10× the
-samples of one texel.
+object: every triangle of a triangulated copy is cut into three tiny corner triangles (legs 2 % of
+its shortest edge) and four that fill the rest. Only the corner triangles get UVs — each its own
+5×5-texel cell with its corners a hair outside three texel centres — so only they are baked. The
+corner's value is the mean of the 10 texels well inside its corner triangle: the surface averaged
+over the first ~1.5 % of the shortest edge from the corner (0.6 % on average) — the limit from
+inside the face that Cycles' own colour-attribute bake intends, also on contact lines and in
+corners — with 10× the samples of one texel.
+
+The legs are a share of the *shortest* edge, the same length along every edge: as a share of each
+edge, a long thin face's corner was averaged far along its long edge — 2 % of a lamp pole's 36 cm
+(7 mm), where the light of the shade just above it changes fast: the pole's top corners read 2.8 %
+darker than with legs ten times shorter, a luminaire housing's 2–6 %, while square faces (walls,
+floors) read the same either way (within 0.05 %).
 """
 import math
 
@@ -51,9 +57,18 @@ def _probe_object(blender_object, tri_mesh):
     mat = np.zeros(nt, np.int64)
     tri_mesh.polygons.foreach_get("material_index", mat)
     a, b, c = co[tv[:, 0]], co[tv[:, 1]], co[tv[:, 2]]
-    s = _CUT
-    pts = [a, b, c, a + s * (b - a), a + s * (c - a), b + s * (c - b), b + s * (a - b),
-           c + s * (a - c), c + s * (b - c)]
+    # Each corner triangle's legs are _CUT of the triangle's shortest edge, along every edge:
+    # a long thin face (a lamp's pole, 1.3 × 36 cm) would otherwise average its corner over
+    # 2 % of its long edge (7 mm), where the light on it changes fast.
+    length = {k: np.linalg.norm(q, axis=1) for k, q in (("ab", b - a), ("bc", c - b),
+                                                         ("ca", a - c))}
+    short = np.minimum(np.minimum(length["ab"], length["bc"]), length["ca"])
+
+    def cut(edge):
+        return (_CUT * short / np.maximum(length[edge], 1e-300))[:, None]
+
+    pts = [a, b, c, a + cut("ab") * (b - a), a + cut("ca") * (c - a), b + cut("bc") * (c - b),
+           b + cut("ab") * (a - b), c + cut("ca") * (a - c), c + cut("bc") * (b - c)]
     ids = np.arange(9 * nt).reshape(9, nt)
     A, B, C, AB, AC, BC, BA, CA, CB = ids
     corner_tris = [np.stack([A, AB, AC], 1), np.stack([B, BC, BA], 1), np.stack([C, CA, CB], 1)]
