@@ -100,8 +100,8 @@ def _visible_share(caster, origin, idx, targets, samples, rng, rotation, rim=Non
     shows past an edge (or hides behind one) lies along its outline, where a stratified
     pattern of 16 can miss it whole (a wall above a lamp shade, lit by the top of the bulb).
 
-    ``weight(sub, tgt)`` (len(sub), s): each sample's weight (its cosine at the point), for a
-    weighted share — the part of a light that shows past an edge lies to one side of its centre,
+    ``weight(sub, tgt)`` (len(sub), s): each sample's weight (its cosine at the point and its
+    distance), for a weighted share — the part of a light that shows past an edge lies to one side of its centre,
     and its cosine there is not the centre's."""
 
     def share(sub, tgt, seen):
@@ -326,28 +326,33 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
                     xy = _disk_samples(uv.reshape(-1, 2)).reshape(uv.shape) * r
                     return c + xy[..., 0:1] * u[sub, None] + xy[..., 1:2] * v[sub, None]
 
-                def cosine(sub, tgt, idx=idx):
+                def weight(sub, tgt, idx=idx, r2=r_i ** 2):
+                    # Cycles' estimate of a disc sample: cosθ_s · d / t³ (its pdf turns the
+                    # disc's area into solid angle with cos = d / t), here times d² + r² so
+                    # that it averages to cosθ of the centre over the whole disc.
                     ray = tgt - origin[idx[sub]][:, None, :]
+                    t = np.maximum(np.linalg.norm(ray, axis=-1), 1e-300)
+                    dd = d[idx[sub], None]
                     return np.maximum(np.einsum("ksj,kj->ks", ray, normals[idx[sub]]), 0.0) \
-                        / np.maximum(np.linalg.norm(ray, axis=-1), 1e-300)
+                        * dd * (dd * dd + r2) / (t * t * t * t)
 
-                # Each visible sample weighted by its own cosine (in a penumbra the visible part
-                # of the bulb is off its centre: with the centre's cosine, the share behind an
-                # edge 3 cm above a bulb came out 3–6 % under the exact integral, whatever the
-                # samples).
+                # Each visible sample weighted by its own cosine and distance (in a penumbra the
+                # visible part of the bulb is off its centre: with the centre's cosine, the
+                # share behind an edge 3 cm above a bulb came out 3–6 % under the exact
+                # integral, whatever the samples).
                 vis = _visible_share(caster, origin, idx, disk, samples, rng, rotation,
-                                     _rim(samples, True), weight=cosine)
+                                     _rim(samples, True), weight=weight)
                 # A disc across the horizon (a lamp's pole just under its bulb): each sample's
-                # own cosine, the part under the horizon dark, instead of the centre's.
+                # own weight, the part under the horizon dark, instead of the centre's cosine.
                 cross = np.flatnonzero(np.abs(h[idx]) < reach[idx])
                 if len(cross):
                     m = max(samples, min(samples * _PENUMBRA_MORE, _PENUMBRA_MAX))
                     tgt = disk(cross, _rotated(stratified_unit_square(m, rng), idx[cross], rotation))
-                    cos_s = cosine(cross, tgt)
+                    wt = weight(cross, tgt)
                     seen = caster.visible(np.repeat(origin[idx[cross]], m, axis=0),
                                           tgt.reshape(-1, 3)).reshape(len(cross), m)
                     vis = vis * np.maximum(cos_r[idx], 0.0)
-                    vis[cross] = (cos_s * seen).mean(axis=1)
+                    vis[cross] = (wt * seen).mean(axis=1)
                 else:
                     vis = vis * cos_r[idx]
             else:
