@@ -29,6 +29,7 @@ Every time below is measured in this run on this machine; only the references ar
   its points), Cycles' over ours, at 2 % and 1 % corrected error.
 """
 import argparse
+import hashlib
 import os
 import sys
 import threading
@@ -51,6 +52,13 @@ from bench.cornell_vs_cycles import cycles_vertex_bake_seconds  # noqa: E402
 from bench.plot import loglog_panels  # noqa: E402
 
 CACHE = os.path.join(HERE, ".cache")
+
+
+def _oracle_key():
+    """8 hex digits of the oracle's source: a cached reference baked by another oracle (another
+    probe, another sampling) is not this one's, and is baked again rather than trusted."""
+    with open(cycles_oracle.__file__, "rb") as f:
+        return hashlib.sha1(f.read()).hexdigest()[:8]
 
 #: Our settings on the curve: (label, keyword arguments of radiosity_baker.bake). Every run
 #: shows each face's normal side (``side_output="FRONT"``), as Cycles' bake does: the default
@@ -153,9 +161,10 @@ def _rss_mb():
 
 
 def reference(name, make, spp):
-    """(mean of two seeds, its noise σ) of scene ``name``, cached in bench/.cache."""
+    """(mean of two seeds, its noise σ) of scene ``name``, cached in bench/.cache under the
+    oracle's key (:func:`_oracle_key`)."""
     os.makedirs(CACHE, exist_ok=True)
-    path = os.path.join(CACHE, f"{name}_ref{spp}.npz")
+    path = os.path.join(CACHE, f"{name}_ref{spp}_{_oracle_key()}.npz")
     if not os.path.exists(path):
         print(f"{name}: reference, Cycles {spp} spp/texel × 2 seeds (cached in {path}) ...",
               flush=True)
