@@ -34,7 +34,7 @@ below ``settings.unshot_threshold`` of the power that stays in the scene, or at 
 limits, and report an error estimate and the energy balance.
 """
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from functools import cached_property
 import os
 import time
@@ -48,6 +48,7 @@ from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons
 from .hierarchy import bilinear_weights, bubble_weights, clamped_barycentrics
 from .lights import direct_irradiance as lights_irradiance, light_irradiance
 from .raycast import RayCaster
+from .scene import AREA, POINT, SPOT
 from .tolerances import TOLERANCES
 
 #: Rec. 709 luminance weights: how unshot RGB power is ranked and measured.
@@ -897,6 +898,28 @@ class _Rows:
         patch = np.repeat(np.asarray(emitters, np.int64), [len(e) for e in pairs])
         return (np.concatenate(pairs).astype(np.int64) if pairs else np.zeros(0, np.int64),
                 patch, np.concatenate(unit) if unit else np.zeros(0))
+
+    def bright_light_bubbles(self, lights, elements):
+        """The Blender ``lights``' direct light (per unit power) at the centres and at the corners
+        of the bright surfaces' ``elements`` (k,) (side-specific), for their bubbles
+        (:func:`_bright_bubble`): (centre (k, l), corners (k, 4, l); a triangle's fourth
+        corner repeats its first), in one sampling — the same light samples at a centre and at
+        its corners, so that a bubble is the light's curvature, not the noise of two samplings.
+        """
+        h = self.h
+        ev = h.element_vertices[elements]
+        corners, inverse = np.unique(ev, return_inverse=True)
+        poly = self.element_polygon[elements]
+        centre = np.where((h.element_nverts[elements] == 4)[:, None], poly.mean(axis=1),
+                          poly[:, :3].mean(axis=1))
+        pts = np.concatenate([centre, self.r_point[corners]])
+        normals = np.concatenate([self.r_normal[ev[:, 0]], self.r_normal[corners]])
+        unit = lights_irradiance(lights, pts, normals, self.caster, self.offset,
+                                 int(self.settings.light_samples),
+                                 np.random.default_rng(self.settings.seed + 43),
+                                 far=10.0 * h.diagonal, per_light=True)
+        k = len(elements)
+        return unit[:k], unit[k:][inverse.reshape(ev.shape)]
 
     def _corner_table_part(self, rr, a, n, live, rng, bubble=None):
         """One chunk of :meth:`ray_corner_table`: receivers ``rr``, the first at position ``a``."""
@@ -2327,6 +2350,51 @@ def receiver_clusters(h, caster=None, offset=0.0):
     return rep, cluster
 
 
+def _placed_lights(lights):
+    """The point, spot and area lights of ``lights`` (not the world, not portals), or None."""
+    if lights is None:
+        return None
+    keep = np.flatnonzero(np.isin(lights.kind, (POINT, SPOT, AREA)) & ~(lights.portal > 0))
+    return _lights_subset(lights, [lights.names[i] for i in keep]) if len(keep) else None
+
+
+def _lights_subset(lights, names):
+    """The ``lights`` named ``names`` (in that order), or None if one is missing."""
+    where = {n: i for i, n in enumerate(lights.names)}
+    if any(n not in where for n in names):
+        return None
+    idx = np.array([where[n] for n in names], np.int64)
+    return replace(lights, **{f.name: (tuple(names) if f.name == "names"
+                                       else getattr(lights, f.name)[idx])
+                              for f in fields(lights)})
+
+
+def _bright_bubble(h, elements, bubble, lights):
+    """(k, 3) what the bright ``elements`` send beyond their corners' interpolation, from the
+    Blender lights' direct light in them (at ``lights``' powers now, a relight's): their albedo
+    × (the light at the centre less its corners' interpolation there) / π × the ratio of that
+    excess's mean over the element to its value at the centre for light that varies
+    quadratically inside it — 2/3 on a quad (bilinear corners: the excess is a(1 − s²) +
+    b(1 − t²) on [−1, 1]², whatever the direction), 3/4 on a triangle (linear corners: the mean
+    is P/12 and the centre's P/9, P the sum of its squared edges); None without ``bubble``
+    (:meth:`_Rows.bright_light_bubbles`' names, centre and corners)."""
+    if bubble is None or lights is None:
+        return None
+    names, centre, corners = bubble
+    sub = _lights_subset(lights, names)
+    if sub is None:
+        return None
+    k, n = centre.shape
+    E_c = light_irradiance(centre, sub)                                       # (k, 3)
+    E_k = light_irradiance(corners.reshape(-1, n), sub).reshape(k, 4, 3)
+    ev = h.element_vertices[elements]
+    w = _corner_weights(h)[elements]
+    rho = h.receiver_rho[ev]                                                  # (k, 4, 3)
+    beta = (np.einsum("kc,kcj->kj", w, rho) * E_c - np.einsum("kc,kcj->kj", w, rho * E_k)) / np.pi
+    mean = np.where(h.element_nverts[elements] == 4, 2.0 / 3.0, 3.0 / 4.0)
+    return mean[:, None] * beta
+
+
 def _bubbles_that_count(got, cand, corners):
     """The bubbles (elements (b,), each pair's position among them, its emitting patch, its
     unit light) of :meth:`_Rows.bubble_direct`'s pairs ``got`` on the elements ``cand`` whose
@@ -2578,7 +2646,7 @@ def _ray_gathering(ctx, settings):
         saved["secondary"] = _bright_patches(h, np.where(saved["sends"], geo, 0.0), ctx.w)
     second = saved["secondary"]
     theirs = np.zeros(0, np.int64)        # their corners: the rows carry what these hold
-    bright_rows = None
+    bright_rows = bright_delta = None
     if len(second):
         todo = np.array([p for p in second if int(p) not in em_rows], np.int64)
         for a in range(0, len(todo), batch):
@@ -2591,6 +2659,17 @@ def _ray_gathering(ctx, settings):
         bright_valid = np.where(mine[:, None, None], valid, 0.0)
         bright_elements = np.flatnonzero(mine)
         rows.computed += len(todo)
+        if "bright_bubble" not in saved:
+            # The Blender lights' direct light inside the bright elements (a bulb's light on
+            # its shade's inside bulges between two rings of corners), chosen once.
+            saved["bright_bubble"] = None
+            placed = _placed_lights(ctx.lights)
+            if placed is not None and not ctx.translucent:
+                got = yield from in_background(rows.bright_light_bubbles, placed,
+                                               bright_elements, fraction=0.2,
+                                               message="bright surfaces")
+                saved["bright_bubble"] = (placed.names,) + got
+        bright_delta = _bright_bubble(h, bright_elements, saved["bright_bubble"], ctx.lights)
 
     def on_bright(Lr):
         """The bright surfaces' radiance ``Lr`` on their corners, 0 elsewhere (R, 3)."""
@@ -2605,7 +2684,10 @@ def _ray_gathering(ctx, settings):
         every wall that sees into the shade)."""
         if bright_rows is None:
             return 0.0
-        return _incident(bright_rows, Lr[ev] * bright_valid, w, reachable, ev, R,
+        corner = Lr[ev] * bright_valid
+        if bright_delta is not None:
+            corner[bright_elements] += bright_delta[:, None, :] * bright_valid[bright_elements]
+        return _incident(bright_rows, corner, w, reachable, ev, R,
                          elements=bright_elements)[rep][cluster]
 
     Lr = B.copy()

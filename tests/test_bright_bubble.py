@@ -1,0 +1,66 @@
+"""A lamp shade's inside, lit by its bulb at point-blank range, sends the light its elements
+hold — not the interpolation of their corners', which misses the bulge of the bulb's light
+between two rings of corners (ray gathering shoots such bright surfaces with analytic rows)."""
+import numpy as np
+import pytest
+
+from radiosity_baker.core import BakeSettings
+from radiosity_baker.core import demo_scenes as ds
+from radiosity_baker.core import solver as solver_mod
+from radiosity_baker.core.hierarchy import bilinear_weights
+from radiosity_baker.core.lights import direct_irradiance, light_irradiance
+from radiosity_baker.core.pipeline import bake_steps
+from radiosity_baker.core.steps import drive
+
+
+@pytest.fixture(scope="module")
+def office():
+    from radiosity_baker.core import Lights
+    from radiosity_baker.core.scene import POINT
+    lamp = Lights.concat([dict(names="Lamp", kind=POINT, position=ds.OFFICE_LAMP["location"],
+                               direction=(0.0, 0.0, -1.0), axis_u=(1.0, 0.0, 0.0),
+                               axis_v=(0.0, 1.0, 0.0), radius=ds.OFFICE_LAMP["radius"],
+                               soft_falloff=1.0, power=(ds.OFFICE_LAMP["energy"],) * 3)])
+    scene = ds.to_scene(*ds.office(), lamp)
+    r = drive(bake_steps(scene, BakeSettings(solver="RAY_GATHER", visibility_samples=4),
+                         keep_cache=True))
+    yield scene, r
+    r.cache.close()
+
+
+def test_the_shade_sends_the_mean_of_its_bulbs_light(office):
+    scene, r = office
+    h, rows = r.hierarchy, r.cache.rows
+    saved = rows.saved["ray_gather"]
+    bright = np.flatnonzero(np.isin(h.element_patch, saved["secondary"]))
+    delta = solver_mod._bright_bubble(h, bright, saved["bright_bubble"], scene.lights)
+    assert delta is not None
+    # The shade's inside: quads facing its axis (the bulb).
+    ev = h.element_vertices[bright]
+    poly = h.receiver_position[ev]
+    to_bulb = scene.lights.position[0] - poly.mean(axis=1)
+    facing = np.einsum("ij,ij->i", h.receiver_normal[ev[:, 0]], to_bulb) > 0
+    quad = (h.element_nverts[bright] == 4) & facing
+    assert quad.sum() >= 50
+    e, poly, ev, delta = bright[quad], poly[quad], ev[quad], delta[quad]
+    # The exact mean of the bulb's light over each element: 8 × 8 points, 64 light samples.
+    s = (np.arange(8) + 0.5) / 8
+    wts = bilinear_weights(*[x.ravel() for x in np.meshgrid(s, s)])            # (64, 4)
+    pts = np.einsum("pc,kcj->kpj", wts, poly).reshape(-1, 3)
+    normals = np.repeat(h.receiver_normal[ev[:, 0]], len(wts), axis=0)
+    unit = direct_irradiance(scene.lights, pts, normals, rows.caster,
+                             1e-5 * h.diagonal, 64, np.random.default_rng(0),
+                             far=10 * h.diagonal, per_light=True)
+    exact = light_irradiance(unit, scene.lights).reshape(len(e), len(wts), 3).mean(axis=1)
+    rho = h.receiver_rho[ev[:, 0]]
+    E_corner = light_irradiance(r.cache.unit_direct[ev.ravel()], scene.lights).reshape(
+        len(e), 4, 3).mean(axis=1)
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    area = h.element_area[e]
+    sent_exact = float(area @ ((rho * exact / np.pi) @ lum))
+    sent_corners = float(area @ ((rho * E_corner / np.pi) @ lum))
+    sent = sent_corners + float(area @ (delta @ lum))
+    print(f"corners {sent_corners / sent_exact:.4f}, with bubbles {sent / sent_exact:.4f}")
+    # The corners alone fall short by more than a percent; with the bubbles, within 0.3 %.
+    assert sent_corners < 0.99 * sent_exact, sent_corners / sent_exact
+    assert abs(sent / sent_exact - 1) < 3e-3, sent / sent_exact
