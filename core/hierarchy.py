@@ -209,14 +209,23 @@ def bilinear_weights(s, t):
 
 
 def bubble_weights(is_quad, w):
-    """(k,) an element's bubble function — 1 at its centre, 0 on its edges — at points with
+    """(k,) an element's bubble function — 1 at its centre, 0 at its corners — at points with
     corner weights ``w`` (k, 4) (bilinear on a quad, barycentric on its triangles or on a
-    triangle, the fourth 0): 16·s(1−s)·t(1−t) on a quad, (s, t) its unit square, whose mean is
-    4/9; 27·b₀b₁b₂ on a triangle (mean 9/20)."""
+    triangle, the fourth 0): the shape of what interpolating the corners misses of light that
+    varies quadratically inside the element, scaled to 1 at the centre. On a quad, (s, t) its
+    unit square, 2·s(1−s) + 2·t(1−t) (mean 2/3): of a peak or a sag a·x² + b·y² on [−1, 1]² the
+    bilinear interpolation misses a(1 − x²) + b(1 − y²) — not zero along the edges, whose
+    corners carry the light but not its curve between them — the bubble exactly for a round
+    one (a = b), and in any proportion with the bubble's mean. On a triangle
+    3·(b₀b₁ + b₁b₂ + b₂b₀) (mean 3/4): the linear interpolation misses Σ bᵢbⱼ|vᵢ − vⱼ|² of −|x|²,
+    the bubble on an equilateral one.
+    Measured on the Cornell box against the product 16·s(1−s)·t(1−t) (zero on the edges, mean
+    4/9): ray gathering 16 / 64 samples 0.878 / 0.685 → 0.866 / 0.670 % off Cycles."""
     s = w[:, 1] + w[:, 2]
     t = w[:, 2] + w[:, 3]
-    quad = 16.0 * s * (1.0 - s) * t * (1.0 - t)
-    return np.maximum(np.where(is_quad, quad, 27.0 * w[:, 0] * w[:, 1] * w[:, 2]), 0.0)
+    quad = 2.0 * s * (1.0 - s) + 2.0 * t * (1.0 - t)
+    tri = 3.0 * (w[:, 0] * w[:, 1] + w[:, 1] * w[:, 2] + w[:, 2] * w[:, 0])
+    return np.maximum(np.where(is_quad, quad, tri), 0.0)
 
 
 def _leaf_lattice(grid, leaves):

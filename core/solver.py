@@ -2200,7 +2200,7 @@ _CONTACT_MAX_RAYS = 1 << 23
 #: a lamp a hot spot bulges above it, the top of a wall below a ceiling light sags under it —
 #: and the gather rays that land there would take the interpolation (on the Cornell box the
 #: room comes out 0.5 % too dark, the ceiling's middle 0.6 %). Ray gathering adds each lit
-#: element's bubble (1 at its centre, 0 on its edges: :func:`bubble_weights`) × the difference
+#: element's bubble (1 at its centre, 0 at its corners: :func:`bubble_weights`) × the difference
 #: between the direct light at its centre (this many shadow rays to each emitting patch) and
 #: the corners' interpolation there …
 _BUBBLE_LIGHT_SAMPLES = 8

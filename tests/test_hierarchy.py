@@ -148,24 +148,47 @@ def test_new_vertices_gather_like_a_uniform_mesh(shadow_bake):
     assert np.sqrt(np.mean((a - b) ** 2)) / b.mean() < 0.10
 
 
-def test_bubble_is_one_at_the_centre_zero_on_the_edges_with_its_known_mean():
-    # An element's bubble (ray gathering's correction inside elements): 16 s(1−s) t(1−t) on a
-    # quad — bilinear weights, or a face's two triangles' barycentrics — and 27 b0 b1 b2 on a
-    # triangle; at the centre 1, on every edge 0, and its mean over the element 4/9 and 9/20.
+def test_bubble_is_what_interpolation_misses_of_a_quadratic_light():
+    # An element's bubble (ray gathering's correction inside elements): the part of a light
+    # varying quadratically inside the element that interpolating its corners misses, scaled to
+    # 1 at the centre — 2 s(1−s) + 2 t(1−t) on a quad (bilinear weights, or a face's two
+    # triangles' barycentrics), 3 (b0 b1 + b1 b2 + b2 b0) on a triangle; 0 at the corners, and
+    # its mean over the element 2/3 and 3/4.
     from radiosity_baker.core.hierarchy import bilinear_weights, bubble_weights
     rng = np.random.default_rng(0)
     s, t = rng.random(200000), rng.random(200000)
     quad = bilinear_weights(s, t)
-    assert abs(bubble_weights(np.ones(len(s), bool), quad).mean() - 4 / 9) < 3e-3
+    bq = bubble_weights(np.ones(len(s), bool), quad)
+    assert abs(bq.mean() - 2 / 3) < 3e-3
+    # A peak a·x² + b·y² (x, y the square's centred coordinates): what the bilinear
+    # interpolation of its corners misses is the bubble × its miss at the centre for a round
+    # one, and in any proportion its mean is the bubble's.
+    for a, b in ((1.0, 1.0), (1.0, 0.0), (0.3, 2.0)):
+        def f(x, y):
+            return -(a * (2 * x - 1) ** 2 + b * (2 * y - 1) ** 2)
+        corners = np.array([f(0, 0), f(1, 0), f(1, 1), f(0, 1)])
+        miss = f(s, t) - quad @ corners
+        at_centre = f(0.5, 0.5) - corners.mean()
+        assert abs(miss.mean() - at_centre * bq.mean()) < 5e-3 * at_centre
+        if a == b:
+            assert np.allclose(miss, at_centre * bq)
     first = s >= t                                   # the (0, 1, 2) half, then the (0, 2, 3) half
     halves = np.where(first[:, None], np.stack([1 - s, s - t, t, 0 * s], 1),
                       np.stack([1 - t, 0 * s, s, t - s], 1))
-    assert np.allclose(bubble_weights(np.ones(len(s), bool), halves),
-                       bubble_weights(np.ones(len(s), bool), quad))
-    b = rng.dirichlet((1, 1, 1), 200000)
-    tri = np.column_stack([b, np.zeros(len(b))])
-    assert abs(bubble_weights(np.zeros(len(b), bool), tri).mean() - 9 / 20) < 3e-3
+    assert np.allclose(bubble_weights(np.ones(len(s), bool), halves), bq)
+    w = rng.dirichlet((1, 1, 1), 200000)
+    tri = np.column_stack([w, np.zeros(len(w))])
+    bt = bubble_weights(np.zeros(len(w), bool), tri)
+    assert abs(bt.mean() - 3 / 4) < 3e-3
+    # On an equilateral triangle, what linear interpolation misses of a round peak −|x|².
+    v = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, np.sqrt(3) / 2]])
+    x = w @ v
+
+    def peak(p):
+        return -np.sum(p * p, axis=-1)
+    miss = peak(x) - w @ peak(v)
+    assert np.allclose(miss, (peak(v.mean(axis=0)) - peak(v).mean()) * bt)
     centre = np.array([[0.25] * 4, [1 / 3, 1 / 3, 1 / 3, 0.0]])
     assert np.allclose(bubble_weights(np.array([True, False]), centre), 1.0)
-    edge = np.array([[0.5, 0.5, 0, 0], [0, 0.3, 0.7, 0], [0.4, 0, 0, 0.6], [0.2, 0.8, 0.0, 0.0]])
-    assert np.allclose(bubble_weights(np.array([True, True, True, False]), edge), 0.0)
+    corner = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0]])
+    assert np.allclose(bubble_weights(np.array([True, True, False, False]), corner), 0.0)
