@@ -26,7 +26,9 @@ Every time below is measured in this run on this machine; only the references ar
   every 5 ms). Cycles reuses the memory its earlier bakes in the process allocated, so its
   figures after the first read near 0; ours are what a bake adds to a Blender session.
 - **Speed-up at equal error**: each curve's time at the error (log-log interpolation between
-  its points), Cycles' over ours, at 2 % and 1 % corrected error.
+  its points), Cycles' over ours, at 2 % and 1 % corrected error. Ours is the ray-gather
+  sweep's time there or the fastest of our runs already at or under the error (a sweep point,
+  or the cheaper bake with 8 shadow rays per light instead of 16), whichever is less.
 """
 import argparse
 import hashlib
@@ -73,6 +75,10 @@ OURS = [
     ("ray gather, 64 samples", dict(solver="RAY_GATHER", visibility_samples=64, **_FRONT)),
     ("progressive", dict(solver="PROGRESSIVE", **_FRONT)),
     ("default solver (AUTO)", dict(**_FRONT)),
+    # Cheaper still: half the default shadow rays to each light (the Cornell box's light needs
+    # no more: 1.37 % at 8 light samples and at 16; the office's lamp does: 2.51 against 2.36 %).
+    ("ray gather, 4 samples, 8 light samples",
+     dict(solver="RAY_GATHER", visibility_samples=4, light_samples=8, **_FRONT)),
 ]
 SWEEP = 5
 
@@ -290,6 +296,8 @@ def bench_scene(name, spp_list, ref_spp, lines, panels, speedups):
     panels.append((name.upper(), {"OURS (RAY GATHER)": [p for p in ours[:SWEEP] if p[1]],
                                   "OURS (PROGRESSIVE)": [p for p in ours[SWEEP:SWEEP + 1]
                                                          if p[1]],
+                                  "OURS (8 LIGHT SAMPLES)": [p for p in ours[SWEEP + 2:]
+                                                             if p[1]],
                                   "CYCLES": [p for p in cyc if p[1]]}))
 
 
