@@ -1222,8 +1222,14 @@ class _Rows:
         mixed = (p_hits > 0) & (p_hits < p_rays)
         shaded = np.bincount(pair, ~self._pair_clear(r_idx[far][pair], elem),
                              minlength=len(far)) > 0
-        emitting = self.emitter[shooters[s_loc[far]]] & shaded
-        if self.emitter_light is not None and emitting.any():
+        # Rows with corner coefficients (ray gathering's bright surfaces: a lamp shade's inside,
+        # the ceiling over a lamp) are lights in all but name and are refined as an emitter's
+        # rows are, every shaded pair of them: what a wall beside the office's lamp sees of the
+        # shade's inside past its rim was 3.5 % off the exact rows (RMS), now 0.6 %; the office
+        # 1.79 / 1.84 → 1.60 / 1.65 % off Cycles at 64 samples (two seeds), the boxes 1.06 /
+        # 1.26 → 0.82 / 0.89 %, for 4 M rays more on the office, 24 M on the floor plan.
+        emitting = (self.emitter[shooters[s_loc[far]]] | corners) & shaded
+        if self.emitter_light is not None and emitting.any() and not corners:
             own = f[far] * (h.patch_emission[shooters[s_loc[far]]] @ LUMINANCE)
             emitting &= own >= _EMITTER_SHARE * self.emitter_light[r_idx[far]]
         # Rows with corner coefficients (ray gathering's bright surfaces) refine a mixed pair even
