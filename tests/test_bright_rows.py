@@ -36,7 +36,11 @@ def _exact_rows(rows, receivers, elements, n=8):
     poly = rows.element_polygon[elements]                                   # (e, 4, 3)
     n_e = np.repeat(h.receiver_normal[h.element_vertices[elements, 0]], n * n, axis=0)
     s = np.arange(n + 1) / n
-    corner = lambda a, b: bilinear_weights(np.full(1, s[a]), np.full(1, s[b]))[0]
+
+    def corner(a, b):
+        """Corner weights (4,) of the lattice point (s[a], s[b]) of the element's unit square."""
+        return bilinear_weights(np.full(1, s[a]), np.full(1, s[b]))[0]
+
     cells = np.array([[corner(i, j), corner(i + 1, j), corner(i + 1, j + 1), corner(i, j + 1)]
                       for i in range(n) for j in range(n)])                 # (c, 4, 4)
     sub = np.einsum("cvk,ekj->ecvj", cells, poly).reshape(-1, 4, 3)         # (e·c, 4, 3)
@@ -66,7 +70,8 @@ def test_a_wall_beside_the_lamp_sees_as_much_of_the_shade_as_it_does(office):
     got = {}
     for p in second:
         f_recv, _, f_val, n_recv, _, n_val = saved["rows"][p]
-        for recv, val in ((f_recv, f_val), (n_recv, n_val.sum(axis=1) if n_val.ndim > 1 else n_val)):
+        near = n_val.sum(axis=1) if n_val.ndim > 1 else n_val
+        for recv, val in ((f_recv, f_val), (n_recv, near)):
             for k, v in zip(recv.tolist(), val.tolist()):
                 got[k] = got.get(k, 0.0) + v
     # The walls within a metre of the lamp, where the shade's inside shows past its rim.
