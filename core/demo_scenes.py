@@ -8,7 +8,7 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
-from .scene import Geometry, Lights, Materials, Scene
+from .scene import POINT, Geometry, Lights, Materials, Scene
 
 
 @dataclass(frozen=True)
@@ -407,6 +407,15 @@ def _luminaires(x, y, size, z):
 #: Where :func:`office` puts its floor lamp's bulb (a Blender point light, inside the open
 #: shade), and its power.
 OFFICE_LAMP = {"location": (4.4, 0.5, 1.62), "energy": 40.0, "radius": 0.05}
+
+
+def office_lamp() -> Lights:
+    """:data:`OFFICE_LAMP` as core lights: the sphere light the Blender demo places there (its
+    radius, Blender's soft falloff), for :func:`to_scene` with :func:`office`."""
+    return Lights.concat([dict(names="Lamp", kind=POINT, position=OFFICE_LAMP["location"],
+                               direction=(0.0, 0.0, -1.0), axis_u=(1.0, 0.0, 0.0),
+                               axis_v=(0.0, 1.0, 0.0), radius=OFFICE_LAMP["radius"],
+                               soft_falloff=1.0, power=(OFFICE_LAMP["energy"],) * 3)])
 
 
 def office(resolution=4):

@@ -101,8 +101,8 @@ def _visible_share(caster, origin, idx, targets, samples, rng, rotation, rim=Non
     pattern of 16 can miss it whole (a wall above a lamp shade, lit by the top of the bulb).
 
     ``weight(sub, tgt)`` (len(sub), s): each sample's weight (its cosine at the point and its
-    distance), for a weighted share — the part of a light that shows past an edge lies to one side of its centre,
-    and its cosine there is not the centre's."""
+    distance), for a weighted share — the part of a light that shows past an edge lies to one
+    side of its centre, and its cosine there is not the centre's."""
 
     def share(sub, tgt, seen):
         if weight is None:

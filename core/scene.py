@@ -177,6 +177,13 @@ class Lights:
     def __len__(self) -> int:
         return len(self.names)
 
+    def subset(self, idx) -> "Lights":
+        """The lights at indices ``idx`` (in that order)."""
+        idx = np.asarray(idx, np.int64)
+        return replace(self, names=tuple(self.names[i] for i in idx),
+                       **{name: getattr(self, name)[idx] for name in Lights.__dataclass_fields__
+                          if name != "names"})
+
     @staticmethod
     def concat(items) -> "Lights":
         """Stack single lights (each a dict of this class's fields, scalars or 3-vectors)."""

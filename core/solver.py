@@ -34,7 +34,7 @@ below ``settings.unshot_threshold`` of the power that stays in the scene, or at 
 limits, and report an error estimate and the energy balance.
 """
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from functools import cached_property
 import os
 import time
@@ -2361,7 +2361,7 @@ def _placed_lights(lights):
     if lights is None:
         return None
     keep = np.flatnonzero(np.isin(lights.kind, (POINT, SPOT, AREA)) & ~(lights.portal > 0))
-    return _lights_subset(lights, [lights.names[i] for i in keep]) if len(keep) else None
+    return lights.subset(keep) if len(keep) else None
 
 
 def _lights_subset(lights, names):
@@ -2369,10 +2369,7 @@ def _lights_subset(lights, names):
     where = {n: i for i, n in enumerate(lights.names)}
     if any(n not in where for n in names):
         return None
-    idx = np.array([where[n] for n in names], np.int64)
-    return replace(lights, **{f.name: (tuple(names) if f.name == "names"
-                                       else getattr(lights, f.name)[idx])
-                              for f in fields(lights)})
+    return lights.subset([where[n] for n in names])
 
 
 def _bright_bubble(h, elements, bubble, lights):
@@ -2676,6 +2673,8 @@ def _ray_gathering(ctx, settings):
                                                message="bright surfaces")
                 saved["bright_bubble"] = (placed.names,) + got
         bright_delta = _bright_bubble(h, bright_elements, saved["bright_bubble"], ctx.lights)
+        if bright_delta is not None:      # the same every sweep: on their valid corners, once
+            bright_delta = bright_delta[:, None, :] * bright_valid[bright_elements]
 
     def on_bright(Lr):
         """The bright surfaces' radiance ``Lr`` on their corners, 0 elsewhere (R, 3)."""
@@ -2692,7 +2691,7 @@ def _ray_gathering(ctx, settings):
             return 0.0
         corner = Lr[ev] * bright_valid
         if bright_delta is not None:
-            corner[bright_elements] += bright_delta[:, None, :] * bright_valid[bright_elements]
+            corner[bright_elements] += bright_delta
         return _incident(bright_rows, corner, w, reachable, ev, R,
                          elements=bright_elements)[rep][cluster]
 

@@ -15,13 +15,7 @@ from radiosity_baker.core.steps import drive
 
 @pytest.fixture(scope="module")
 def office():
-    from radiosity_baker.core import Lights
-    from radiosity_baker.core.scene import POINT
-    lamp = Lights.concat([dict(names="Lamp", kind=POINT, position=ds.OFFICE_LAMP["location"],
-                               direction=(0.0, 0.0, -1.0), axis_u=(1.0, 0.0, 0.0),
-                               axis_v=(0.0, 1.0, 0.0), radius=ds.OFFICE_LAMP["radius"],
-                               soft_falloff=1.0, power=(ds.OFFICE_LAMP["energy"],) * 3)])
-    scene = ds.to_scene(*ds.office(), lamp)
+    scene = ds.to_scene(*ds.office(), ds.office_lamp())
     r = drive(bake_steps(scene, BakeSettings(solver="RAY_GATHER", visibility_samples=4),
                          keep_cache=True))
     yield scene, r
