@@ -84,9 +84,12 @@ def _rotated(uv, idx, rotation):
 #: the share of it that a point sees moves in steps of 1/samples — an error of up to a sixteenth
 #: of the light at the default 16, the same sign over a whole stretch of the penumbra (a lamp
 #: shade's rim on the wall: up to 40 % there against Cycles). Only penumbra points pay for it.
-_PENUMBRA_MORE = 8
+#: At 8× (128 samples) the office's direct light was 0.63 % off Cycles' (``bounces=0``), most
+#: of it on the walls in the shade rim's penumbra, and half of that our own seed noise; at 32×
+#: (512) 0.28 %, for 1.8 M more rays (13 %) at 64 visibility samples.
+_PENUMBRA_MORE = 32
 #: …but with at most this many samples (lightmap texels already cast many).
-_PENUMBRA_MAX = 256
+_PENUMBRA_MAX = 512
 
 
 def _visible_share(caster, origin, idx, targets, samples, rng, rotation, rim=None, weight=None):

@@ -74,7 +74,8 @@ def test_lamp_shade_penumbra_matches_cycles(fresh_blend):
     stratified pattern moved in steps of 1/16 (a band 40 % off Cycles) and missed the sliver of
     bulb over the top rim whole (a black band where Cycles has light). Penumbra points are
     measured again, finer, and points whose view of the light's outline disagrees with their
-    samples count as penumbra (before: 15 % relative RMSE here)."""
+    samples count as penumbra (before: 15 % relative RMSE here). At 8 × the samples (128) the
+    finer pattern's own steps and noise were still 3.1 % here; at 32 × (512), 1.25 %."""
     import radiosity_baker
 
     wall = _shaded_bulb([(0.6, 1.25, 2.8), (0.6, 1.25, 1.0), (0.6, -0.25, 1.0), (0.6, -0.25, 2.8)],
@@ -85,7 +86,7 @@ def test_lamp_shade_penumbra_matches_cycles(fresh_blend):
     ref = cycles_oracle.bake_corner_radiance([wall], samples=128)["Wall"]
     err = relative_rmse(ours, ref)
     print(f"lamp shade penumbra: relative RMSE vs Cycles {err:.4f}")
-    assert err <= 0.06
+    assert err <= 0.02
     # The band over the top rim, lit only by the bulb's top: lit in both.
     z = np.array([wall.data.vertices[l.vertex_index].co.z for l in wall.data.loops])
     band = np.abs(z - 2.029) < 0.01
