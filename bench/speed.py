@@ -1,7 +1,7 @@
 """Benchmark: run time against error, our bake vs Cycles, on five scenes; relight; rays/s.
 
 Run: ``.venv/bin/python -m bench.speed [--scenes cornell office boxes furnace floorplan]
-[--spp 4 16 64 256 1024] [--ref-spp 512] [--out docs/bench_speed.md]``
+[--spp 4 16 64 256 1024] [--ref-spp N] [--out docs/bench_speed.md]``
 
 Every time below is measured in this run on this machine; only the references are cached
 (``bench/.cache``, made on first use; they are the judge, not a contestant).
@@ -12,6 +12,11 @@ Every time below is measured in this run on this machine; only the references ar
   The reference's own noise σ is estimated from its two seeds and printed; the *corrected* error
   is √(error² − σ²) (independent noise adds in quadrature), so that an error near σ is not
   mistaken for the reference's noise. The furnace box has an exact answer instead (L = 2).
+- **Its uncertainty**: the corrected error² is the mean over corners of (ours − seed A)·(ours −
+  seed B) (the seeds' noises are independent: at 16 spp/texel their errors correlate 0.03), so
+  its standard error is that product's spread over √corners; the tables give the 90 % range
+  beside each corrected error. At 512 spp/texel the office's σ = 4.0 % left its 1.6 % anywhere
+  in 1.0–1.8 %; its reference has 2048 spp/texel (:data:`REF_SPP`), a quarter the variance.
 - **Cycles' time**: Cycles' own COMBINED bake to colour attributes (CPU, triangulated copies)
   at the same samples per corner as the oracle point it is paired with (10 × the oracle's samples
   per texel: the oracle averages 10 texels per corner). Its values are not used.
@@ -36,6 +41,7 @@ import os
 import sys
 import threading
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -48,7 +54,7 @@ import radiosity_baker  # noqa: E402
 from radiosity_baker.core import demo_scenes as ds  # noqa: E402
 from radiosity_baker.operators import demo  # noqa: E402
 import cycles_oracle  # noqa: E402
-from conftest import corner_radiance, relative_rmse  # noqa: E402
+from conftest import corner_radiance, luminance, relative_rmse  # noqa: E402
 
 from bench.cornell_vs_cycles import cycles_vertex_bake_seconds  # noqa: E402
 from bench.plot import loglog_panels  # noqa: E402
@@ -166,9 +172,42 @@ def _rss_mb():
     return 0.0
 
 
+class Reference(NamedTuple):
+    """A scene's Cycles reference: two seeds' corner radiance, (n, 3) each, in
+    :func:`measured` order."""
+    a: np.ndarray
+    b: np.ndarray
+
+    @property
+    def mean(self):
+        return 0.5 * (self.a + self.b)
+
+    @property
+    def noise(self):
+        """The mean's noise σ (relative RMSE): half the seeds' difference."""
+        return relative_rmse(self.a, self.b) / 2.0
+
+
+#: Cycles samples per texel of each scene's reference (others: ``--ref-spp``). The office's
+#: light is mostly indirect and from a lamp shade's bright inside: at 512 its noise σ was 4 %.
+REF_SPP = {"office": 2048}
+
+
+def ref_spp(name, given=None):
+    """The reference samples per texel of scene ``name``: ``given``, else :data:`REF_SPP`'s,
+    else 512."""
+    return given if given else REF_SPP.get(name, 512)
+
+
 def reference(name, make, spp):
     """(mean of two seeds, its noise σ) of scene ``name``, cached in bench/.cache under the
     oracle's key (:func:`_oracle_key`)."""
+    ref = reference_seeds(name, make, spp)
+    return ref.mean, ref.noise
+
+
+def reference_seeds(name, make, spp):
+    """Scene ``name``'s :class:`Reference` at ``spp`` samples per texel, cached."""
     os.makedirs(CACHE, exist_ok=True)
     path = os.path.join(CACHE, f"{name}_ref{spp}_{_oracle_key()}.npz")
     if not os.path.exists(path):
@@ -179,11 +218,28 @@ def reference(name, make, spp):
         b = stack(cycles_oracle.bake_corner_radiance(measured(objects), spp, seed=12), objects)
         np.savez(path, a=a, b=b)
     data = np.load(path)
-    return 0.5 * (data["a"] + data["b"]), relative_rmse(data["a"], data["b"]) / 2.0
+    return Reference(data["a"], data["b"])
 
 
 def corrected(err, noise):
     return float(np.sqrt(max(err * err - noise * noise, 0.0)))
+
+
+def corrected_range(values, ref, z=1.645):
+    """The 90 % range (lo, hi) of the corrected error of ``values`` (n, 3) against ``ref``
+    (a :class:`Reference`; None: (None, None)): its square is the mean over corners of
+    (ours − A)(ours − B) / mean², whose standard error is their spread / √n."""
+    if ref is None:
+        return None, None
+    x, a, b = luminance(values), luminance(ref.a), luminance(ref.b)
+    t = (x - a) * (x - b) / np.mean(0.5 * (a + b)) ** 2
+    se = z * t.std() / np.sqrt(len(t))
+    return (float(np.sqrt(max(t.mean() - se, 0.0))), float(np.sqrt(max(t.mean() + se, 0.0))))
+
+
+def _range(lo_hi):
+    lo, hi = lo_hi
+    return "" if lo is None else f" ({lo:.1%}–{hi:.1%})"
 
 
 def time_at(points, error):
@@ -216,7 +272,9 @@ def best_of(run):
     return (seconds,) + tuple(first[1:])
 
 
-def run_ours(make, kw, ref, noise):
+def run_ours(make, kw, ref, noise, seeds=None):
+    """(seconds, error, corrected, peak MB, report, corrected's 90 % range) of our bake;
+    ``seeds``: the :class:`Reference` behind ``ref``, for the range."""
     def once():
         objects = make()
         radiosity_baker.clear()            # a repeat is a bake, not a relight of the last
@@ -231,13 +289,14 @@ def run_ours(make, kw, ref, noise):
 
     seconds, mb, report, values = best_of(once)
     if ref is None:
-        return seconds, None, None, mb, report
+        return seconds, None, None, mb, report, (None, None)
     err = relative_rmse(values, ref)
-    return seconds, err, corrected(err, noise), mb, report
+    return seconds, err, corrected(err, noise), mb, report, corrected_range(values, seeds)
 
 
-def run_cycles(make, spp, ref, noise):
-    """(vertex-bake seconds, its peak MB, oracle error, corrected, oracle seconds)."""
+def run_cycles(make, spp, ref, noise, seeds=None):
+    """(vertex-bake seconds, its peak MB, oracle error, corrected, oracle seconds, corrected's
+    90 % range)."""
     objects = make()
     t = time.perf_counter()
     values = stack(cycles_oracle.bake_corner_radiance(measured(objects), spp, seed=1), objects)
@@ -251,7 +310,8 @@ def run_cycles(make, spp, ref, noise):
         return seconds, mem.mb
 
     seconds, mb = best_of(once)
-    return seconds, mb, err, corrected(err, noise) if err is not None else None, oracle_s
+    return (seconds, mb, err, corrected(err, noise) if err is not None else None, oracle_s,
+            corrected_range(values, seeds) if err is not None else (None, None))
 
 
 # -- the scenes' runs --------------------------------------------------------------------------
@@ -261,24 +321,26 @@ def bench_scene(name, spp_list, ref_spp, lines, panels, speedups):
     if name == "furnace":
         objects = make()
         n = sum(len(o.data.loops) for o in measured(objects))
-        ref, noise = np.full((n, 3), 2.0), 0.0
+        ref, noise, seeds = np.full((n, 3), 2.0), 0.0, None
     else:
-        ref, noise = reference(name, make, ref_spp)
-    lines += [f"### {name}", "", "| run | seconds | peak MB | error | corrected | notes |",
-              "|---|---:|---:|---:|---:|---|"]
+        seeds = reference_seeds(name, make, ref_spp)
+        ref, noise = seeds.mean, seeds.noise
+    lines += [f"### {name}", "", "| run | seconds | peak MB | error | corrected (90 % range) "
+              "| notes |", "|---|---:|---:|---:|---:|---|"]
     ours, cyc = [], []
     for label, kw in OURS:
-        s, e, c, mb, rep = run_ours(make, kw, ref, noise)
+        s, e, c, mb, rep, band = run_ours(make, kw, ref, noise, seeds)
         ours.append((s, c))
-        lines.append(f"| {label} | {s:.2f} | {mb:.0f} | {e:.2%} | {c:.2%} | {rep.solver}, "
+        lines.append(f"| {label} | {s:.2f} | {mb:.0f} | {e:.2%} | {c:.2%}{_range(band)} | "
+                     f"{rep.solver}, "
                      f"{rep.elements // 2} elements, {rep.rays / 1e6:.1f} M rays, "
                      f"{rep.rays_per_second / 1e6:.2f} M rays/s |")
         print(lines[-1], flush=True)
     for spp in spp_list:
-        s, mb, e, c, oracle_s = run_cycles(make, spp, ref, noise)
+        s, mb, e, c, oracle_s, band = run_cycles(make, spp, ref, noise, seeds)
         cyc.append((s, c))
         lines.append(f"| Cycles {spp * len(cycles_oracle._INSIDE)} spp | {s:.2f} | {mb:.0f} | "
-                     f"{e:.2%} | {c:.2%} | error from the oracle at {spp} spp/texel "
+                     f"{e:.2%} | {c:.2%}{_range(band)} | error from the oracle at {spp} spp/texel "
                      f"({oracle_s:.1f} s) |")
         print(lines[-1], flush=True)
     ref_note = ("exact answer L = 2" if name == "furnace" else
@@ -329,7 +391,7 @@ def bench_floorplan(lines, cycles_spp=4):
     lines += ["### floor plan", "", f"20 rooms, {tris} triangles, {len(objects)} objects.", "",
               "| run | seconds | peak MB | notes |", "|---|---:|---:|---|"]
     for label, kw in [("default (AUTO)", dict())]:
-        s, _, _, mb, rep = run_ours(floorplan, kw, None, 0.0)
+        s, _, _, mb, rep, _ = run_ours(floorplan, kw, None, 0.0)
         lines.append(f"| {label} | {s:.1f} | {mb:.0f} | {rep.summary()}; stages "
                      + ", ".join(f"{k} {v:.1f} s" for k, v in rep.seconds.items() if v >= 0.05)
                      + " |")
@@ -385,7 +447,8 @@ def main(argv=None):
     ap.add_argument("--scenes", nargs="+", default=list(SCENES))
     ap.add_argument("--spp", type=int, nargs="+", default=[4, 16, 64, 256, 1024],
                     help="Cycles samples per texel of the oracle (× 10 per corner)")
-    ap.add_argument("--ref-spp", type=int, default=512)
+    ap.add_argument("--ref-spp", type=int, default=None,
+                    help="the references' samples per texel (default: REF_SPP, else 512)")
     ap.add_argument("--out", help="write the tables as Markdown here (and the plot beside it)")
     ap.add_argument("--no-relight", action="store_true")
     ap.add_argument("--no-rays", action="store_true")
@@ -395,7 +458,7 @@ def main(argv=None):
     if args.refs_only:
         for name in args.scenes:
             if name not in ("furnace", "floorplan"):
-                reference(name, SCENES[name], args.ref_spp)
+                reference(name, SCENES[name], ref_spp(name, args.ref_spp))
         return
     lines, panels, speedups = [], [], []
     for name in args.scenes:
@@ -403,7 +466,7 @@ def main(argv=None):
             bench_floorplan(lines)
         else:
             spp = [x for x in args.spp if x <= SPP_LIMIT.get(name, x)]
-            bench_scene(name, spp, args.ref_spp, lines, panels, speedups)
+            bench_scene(name, spp, ref_spp(name, args.ref_spp), lines, panels, speedups)
     if not args.no_relight:
         bench_relight(lines)
     if not args.no_rays:
