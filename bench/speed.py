@@ -15,8 +15,9 @@ Every time below is measured in this run on this machine; only the references ar
 - **Its uncertainty**: the corrected error² is the mean over corners of (ours − seed A)·(ours −
   seed B) (the seeds' noises are independent: at 16 spp/texel their errors correlate 0.03), so
   its standard error is that product's spread over √corners; the tables give the 90 % range
-  beside each corrected error. At 512 spp/texel the office's σ = 4.0 % left its 1.6 % anywhere
-  in 1.0–1.8 %; its reference has 2048 spp/texel (:data:`REF_SPP`), a quarter the variance.
+  beside each corrected error. At 512 spp/texel (σ = 4.0 %) the office at 64 samples read
+  1.53 %, range 1.10–1.83 %; its reference now has 2048 spp/texel (:data:`REF_SPP`, σ = 2.0 %):
+  0.89 %, range 0.72–1.04 %.
 - **Cycles' time**: Cycles' own COMBINED bake to colour attributes (CPU, triangulated copies)
   at the same samples per corner as the oracle point it is paired with (10 × the oracle's samples
   per texel: the oracle averages 10 texels per corner). Its values are not used.
