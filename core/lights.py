@@ -92,11 +92,12 @@ _PENUMBRA_MORE = 32
 _PENUMBRA_MAX = 512
 
 
-def _visible_share(caster, origin, idx, targets, samples, rng, rotation, rim=None, weight=None):
+def _visible_share(caster, origin, idx, targets, samples, rng, rotation, rim=None, weight=None,
+                   more=_PENUMBRA_MORE):
     """(len(idx),) share of a light's sample points that each point ``idx`` sees from ``origin``;
     ``targets(sub, uv)`` gives the (len(sub), s, 3) ray ends of points ``idx[sub]`` for
     unit-square samples ``uv`` (len(sub), s, 2). Points in a penumbra are measured again with a
-    finer pattern of ``_PENUMBRA_MORE × samples``.
+    finer pattern of ``more × samples`` (default :data:`_PENUMBRA_MORE`; 1: not measured again).
 
     ``rim`` (n, 2): unit-square points on the light's outline. A point whose samples all agree
     but whose view of the outline does not is in a penumbra too: the sliver of a light that
@@ -129,7 +130,7 @@ def _visible_share(caster, origin, idx, targets, samples, rng, rotation, rim=Non
                                   ends.reshape(-1, 3)).reshape(len(agree), len(rim)).mean(axis=1)
             mixed[agree] = seen != vis[agree]
     part = np.flatnonzero(mixed)
-    m = min(samples * _PENUMBRA_MORE, _PENUMBRA_MAX)
+    m = min(samples * more, _PENUMBRA_MAX)
     if len(part) and m > samples:
         uv = _rotated(stratified_unit_square(m, rng), idx[part], rotation)
         tgt = targets(part, uv)
@@ -267,7 +268,7 @@ def world_irradiance(lights, points, normals, caster, offset, samples, world_sam
 
 
 def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far, rotation=None,
-                      per_light=False, world_samples=64, environment=None):
+                      per_light=False, world_samples=64, environment=None, refine=True):
     """Irradiance from every Blender light at oriented points.
 
     Parameters
@@ -293,6 +294,9 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
     per_light : bool
         Return each light's irradiance per unit of its ``power`` instead (colour-free: a relight
         with new colours or strengths multiplies it by the new powers).
+    refine : bool
+        Measure penumbra points again with :data:`_PENUMBRA_MORE` × the samples (False: the
+        first pattern only, for a caller that leaves penumbras out).
 
     Returns
     -------
@@ -300,6 +304,7 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
     """
     unit = np.zeros((len(points), len(lights)))
     origin = points + normals * offset
+    more = _PENUMBRA_MORE if refine else 1
     world = None
     for i in range(len(lights)):
         kind = lights.kind[i]
@@ -344,12 +349,12 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
                 # share behind an edge 3 cm above a bulb came out 3–6 % under the exact
                 # integral, whatever the samples).
                 vis = _visible_share(caster, origin, idx, disk, samples, rng, rotation,
-                                     _rim(samples, True), weight=weight)
+                                     _rim(samples, True), weight=weight, more=more)
                 # A disc across the horizon (a lamp's pole just under its bulb): each sample's
                 # own weight, the part under the horizon dark, instead of the centre's cosine.
                 cross = np.flatnonzero(np.abs(h[idx]) < reach[idx])
                 if len(cross):
-                    m = max(samples, min(samples * _PENUMBRA_MORE, _PENUMBRA_MAX))
+                    m = max(samples, min(samples * more, _PENUMBRA_MAX))
                     tgt = disk(cross, _rotated(stratified_unit_square(m, rng), idx[cross], rotation))
                     wt = weight(cross, tgt)
                     seen = caster.visible(np.repeat(origin[idx[cross]], m, axis=0),
@@ -380,7 +385,7 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
                     return origin[idx[sub]][:, None, :] + far * dirs
 
                 vis = _visible_share(caster, origin, idx, cone, samples, rng, rotation,
-                                     _rim(samples, True))
+                                     _rim(samples, True), more=more)
             else:
                 vis = caster.visible(origin[idx], origin[idx] + far * to_sun)
             unit[idx, i] += cos_r[idx] * vis
@@ -405,7 +410,7 @@ def direct_irradiance(lights, points, normals, caster, offset, samples, rng, far
                 return _area_points(lights, j, uv) + lights.direction[j] * offset
 
             vis = _visible_share(caster, origin, idx, on_light, samples, rng, rotation,
-                                     _rim(samples, lights.shape[i] in (DISK, ELLIPSE)))
+                                 _rim(samples, lights.shape[i] in (DISK, ELLIPSE)), more=more)
             # Radiance P / (π A) per unit power: E = π L F · visible.
             unit[idx, i] += F * vis / area
     return unit if per_light else light_irradiance(unit, lights)

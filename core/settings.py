@@ -37,7 +37,8 @@ class BakeSettings:
         portal, unless the scene has portals of its own (:mod:`core.portals`).
     unshot_threshold : float
         Stop shooting when unshot power falls below this fraction of the power first emitted
-        (mesh emission plus first reflection of Blender lights).
+        (mesh emission plus first reflection of Blender lights). Ray gathering sweeps to a
+        tenth of it (its sweeps cost no rays).
     max_shots : int
         Hard limit on patches shot (the gathering solvers count a sweep as every patch shot once;
         RAY_GATHER as at most 1000 shots).

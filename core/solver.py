@@ -899,12 +899,14 @@ class _Rows:
         return (np.concatenate(pairs).astype(np.int64) if pairs else np.zeros(0, np.int64),
                 patch, np.concatenate(unit) if unit else np.zeros(0))
 
-    def bright_light_bubbles(self, lights, elements):
+    def bright_light_bubbles(self, lights, elements, refine=True):
         """The Blender ``lights``' direct light (per unit power) at the centres and at the corners
-        of the bright surfaces' ``elements`` (k,) (side-specific), for their bubbles
-        (:func:`_bright_bubble`): (centre (k, l), corners (k, 4, l); a triangle's fourth
+        of ``elements`` (k,) (side-specific), for their bubbles (:func:`_bright_bubble` on the
+        bright surfaces, :func:`_light_bubbles_that_count` on the table's elements): (centre
+        (k, l), corners (k, 4, l); a triangle's fourth
         corner repeats its first), in one sampling — the same light samples at a centre and at
         its corners, so that a bubble is the light's curvature, not the noise of two samplings.
+        ``refine``: penumbra points measured again (:func:`lights.direct_irradiance`).
         """
         h = self.h
         ev = h.element_vertices[elements]
@@ -917,7 +919,7 @@ class _Rows:
         unit = lights_irradiance(lights, pts, normals, self.caster, self.offset,
                                  int(self.settings.light_samples),
                                  np.random.default_rng(self.settings.seed + 43),
-                                 far=10.0 * h.diagonal, per_light=True)
+                                 far=10.0 * h.diagonal, per_light=True, refine=refine)
         k = len(elements)
         return unit[:k], unit[k:][inverse.reshape(ev.shape)]
 
@@ -2217,6 +2219,11 @@ _BUBBLE_LIGHT_SAMPLES = 8
 #: error at 64 samples).
 _BUBBLE_MAX_RAYS = 1 << 23
 _BUBBLE_MIN = 0.005
+#: The Blender lights' bubbles (:func:`_light_bubbles_that_count`) where the light is smooth
+#: inside the element: every corner lit, and the centre within this share of its corners'
+#: interpolation — past it the element holds a shadow's edge, not a bulge (without the cut the
+#: office at 64 samples was 0.879 % off Cycles, with it 0.858 %).
+_LIGHT_BUBBLE_MAX = 0.25
 
 
 def _table_incident(table, Le, R, pool=None):
@@ -2356,6 +2363,14 @@ def receiver_clusters(h, caster=None, offset=0.0):
     return rep, cluster
 
 
+#: Ray gathering sweeps until the unshot power is under this share of ``unshot_threshold``: a
+#: sweep costs the table's entries, not rays (the office: 5 → 8 sweeps, the same time), and
+#: the extrapolation from a residual that has not settled puts the rest of the series where
+#: the last bounce was, not where the next ones go (the office at 64 samples, far from its
+#: lamp: −1.0 % against Cycles at the default 1 %, −0.4 % at a tenth).
+_SWEEP_GOAL = 0.1
+
+
 def _placed_lights(lights):
     """The point, spot and area lights of ``lights`` (not the world, not portals), or None."""
     if lights is None:
@@ -2396,6 +2411,48 @@ def _bright_bubble(h, elements, bubble, lights):
     beta = (np.einsum("kc,kcj->kj", w, rho) * E_c - np.einsum("kc,kcj->kj", w, rho * E_k)) / np.pi
     mean = np.where(h.element_nverts[elements] == 4, 2.0 / 3.0, 3.0 / 4.0)
     return mean[:, None] * beta
+
+
+def _light_bubbles_that_count(h, cand, names, got):
+    """The Blender lights' bubbles that count on the elements ``cand`` (k,): ``got`` is
+    :meth:`_Rows.bright_light_bubbles`' (centre (k, l), corners (k, 4, l)) per unit power of the
+    lights ``names``. A light's bubble on an element counts where its centre is lit and the
+    light there differs from its corners' interpolation by at least :data:`_BUBBLE_MIN` of
+    either, as for the emitters' (:func:`_bubbles_that_count`; colour-free, so a relight keeps
+    them), and where the light is smooth there (every corner lit, the centre within
+    :data:`_LIGHT_BUBBLE_MAX` of the interpolation); a light's centre value where it does not
+    count is the interpolation (no bubble). Returns (elements (b,), names, centre (b, l),
+    corners (b, 4, l)), or None where none counts."""
+    centre, corners = got
+    interp = np.einsum("kc,kcl->kl", _corner_weights(h)[cand], corners)
+    big = np.abs(centre - interp) >= _BUBBLE_MIN * np.maximum(np.maximum(centre, interp), 1e-300)
+    smooth = (corners > 0).all(axis=1) & \
+        (np.abs(centre - interp) <= _LIGHT_BUBBLE_MAX * np.maximum(centre, interp))
+    counts = big & smooth & (centre > 0)
+    keep = counts.any(axis=1)
+    if not keep.any():
+        return None
+    return cand[keep], tuple(names), np.where(counts, centre, interp)[keep], corners[keep]
+
+
+def _light_bubble(h, bubble, lights):
+    """(E, 3) the Blender lights' bubble coefficients β (see :func:`_bubble_light`): the
+    albedo × direct radiance at each counted element's centre less the interpolation of its
+    corners' there, at ``lights``' powers now; None if a light they were measured for is gone."""
+    elements, names, centre, corners = bubble
+    sub = None if lights is None else _lights_subset(lights, names)
+    if sub is None:
+        return None
+    k, n = centre.shape
+    E_c = light_irradiance(centre, sub)                                       # (k, 3)
+    E_k = light_irradiance(corners.reshape(-1, n), sub).reshape(k, 4, 3)
+    ev = h.element_vertices[elements]
+    w = _corner_weights(h)[elements]
+    rho = h.receiver_rho[ev]                                                  # (k, 4, 3)
+    beta = np.zeros((h.n_elements, 3))
+    beta[elements] = (np.einsum("kc,kcj->kj", w, rho) * E_c
+                      - np.einsum("kc,kcj->kj", w, rho * E_k)) / np.pi
+    return beta
 
 
 def _bubbles_that_count(got, cand, corners):
@@ -2493,12 +2550,13 @@ def _ray_gathering(ctx, settings):
        weights on the corners of the element it lands in (:meth:`_Rows.ray_corner_table`) — a
        sparse table of the receivers' form factors to the corners' radiance, colour-free like
        every row. A hit on a lit
-       element also takes its bubble (:data:`_BUBBLE_LIGHT_SAMPLES`): the emitters' direct light
-       inside it is not its corners' interpolation.
+       element also takes its bubble (:data:`_BUBBLE_LIGHT_SAMPLES`): the emitters' and the
+       Blender lights' direct light inside it is not its corners' interpolation.
     3. Jacobi sweeps of the reflected light L_r = B + S(K L_r) through that table (emission
        excluded: step 1 carried it), each answer extrapolated to the series' limit
        (:func:`_extrapolated`), until the residual (the unshot power) or the extrapolated
-       answer's change in a sweep falls below ``settings.unshot_threshold``.
+       answer's change in a sweep falls below a tenth of ``settings.unshot_threshold``
+       (:data:`_SWEEP_GOAL`).
     4. Receivers on contact lines — whose rays meet another surface where they start (a
        block's base on the floor) — get the emitters' and the Blender lights' direct light at
        the very points their near rays hit, not the interpolation of corners centimetres away
@@ -2588,6 +2646,26 @@ def _ray_gathering(ctx, settings):
             if saved["bubble"] is not None:
                 bubble = np.zeros(h.n_elements, bool)
                 bubble[saved["bubble"][0]] = True
+        # …and the Blender lights' (a bulb's light pool on the ceiling above its shade).
+        saved["light_bubble"] = None
+        placed = _placed_lights(ctx.lights)
+        if placed is not None and ctx.unit_direct is not None and not ctx.translucent \
+                and not table_emission.any():
+            open_ = np.where(rows.w > 0, live[ev], True).all(axis=1)
+            lit_corner = (np.asarray(ctx.unit_direct)[ev] > 0) & (rows.w > 0)
+            cand = np.flatnonzero(open_ & lit_corner.any(axis=1)
+                                  & (emission[ev].max(axis=(1, 2)) <= 0))
+            n_points = len(cand) + len(np.unique(ev[cand]))
+            if len(cand) and n_points * len(placed) * int(settings.light_samples) \
+                    <= _BUBBLE_MAX_RAYS:
+                # Not refined in penumbras: a shadow's edge is no bulge, and does not count.
+                got = yield from in_background(rows.bright_light_bubbles, placed, cand, False,
+                                               fraction=0.2, message="element centres")
+                saved["light_bubble"] = _light_bubbles_that_count(h, cand, placed.names, got)
+            if saved["light_bubble"] is not None:
+                if bubble is None:
+                    bubble = np.zeros(h.n_elements, bool)
+                bubble[saved["light_bubble"][0]] = True
         parts = yield from in_background(rows.ray_corner_table, rep[gatherers], n_rays,
                                          live, 11, bubble, fraction=0.2,
                                          message="casting gather rays")
@@ -2624,21 +2702,11 @@ def _ray_gathering(ctx, settings):
     def incident(Lr):
         return _table_incident(table, Lr, len(rep), rows.pool)[cluster]
 
+    beta = None
     if saved.get("bubble") is not None:
         # The emitters' direct light inside the elements the table's rays land in, beyond the
         # interpolation of their corners (_BUBBLE_LIGHT_SAMPLES); a relight's colours.
         beta = _bubble_light(h, saved["bubble"], inc_em)
-        inc_em = np.maximum(inc_em + _table_incident(saved["bubble_table"], beta, len(rep),
-                                                     rows.pool)[cluster], 0.0)
-    else:
-        beta = None
-    B = ctx.L0 - emission + _scatter(h, inc_em, twin)      # reflected light without the table
-    K_emission = None
-    if table_emission.any():
-        # The emission the table carries (no emitter shot analytically), gathered once.
-        K_emission = incident(table_emission)
-        B = B + _scatter(h, K_emission, twin)
-        inc_em = inc_em + K_emission
     # Surfaces the first bounce leaves far brighter than the room (_BRIGHT) — a lamp shade's
     # inside next to its bulb, a block's top close under a ceiling light — shoot that light
     # with analytic rows, as the emitters do, and the table gathers only the rest of their
@@ -2648,6 +2716,23 @@ def _ray_gathering(ctx, settings):
     if "secondary" not in saved:
         saved["secondary"] = _bright_patches(h, np.where(saved["sends"], geo, 0.0), ctx.w)
     second = saved["secondary"]
+    if saved.get("light_bubble") is not None:
+        # The same for the Blender lights' direct light, at their powers now — but not on the
+        # bright surfaces, whose rows send their bubbles (_bright_bubble).
+        more = _light_bubble(h, saved["light_bubble"], ctx.lights)
+        if more is not None:
+            more[np.isin(h.element_patch, second)] = 0.0
+            beta = more if beta is None else beta + more
+    if beta is not None:
+        inc_em = np.maximum(inc_em + _table_incident(saved["bubble_table"], beta, len(rep),
+                                                     rows.pool)[cluster], 0.0)
+    B = ctx.L0 - emission + _scatter(h, inc_em, twin)      # reflected light without the table
+    K_emission = None
+    if table_emission.any():
+        # The emission the table carries (no emitter shot analytically), gathered once.
+        K_emission = incident(table_emission)
+        B = B + _scatter(h, K_emission, twin)
+        inc_em = inc_em + K_emission
     theirs = np.zeros(0, np.int64)        # their corners: the rows carry what these hold
     bright_rows = bright_delta = None
     if len(second):
@@ -2717,7 +2802,7 @@ def _ray_gathering(ctx, settings):
         escaped = float((ctx.rw @ L - landed) @ LUMINANCE)
         kept = ctx.emitted - escaped
         left = float(unshot_abs @ LUMINANCE)
-        goal = settings.unshot_threshold * kept
+        goal = settings.unshot_threshold * _SWEEP_GOAL * kept
         if ctx.emitted <= 0 or left <= goal:
             break
         # The extrapolated answer moved less than the goal in the last sweep: what is left is
@@ -2736,7 +2821,8 @@ def _ray_gathering(ctx, settings):
         gathers |= _scatter(h, KL, twin).max(axis=1) > 0
         power, last = ctx.rw @ res, power
         previous, final = final, _extrapolated(emission + Lr, res, last, power)
-        frac = 0.5 + 0.5 * _progress_fraction(left, max(kept, 1e-300), settings.unshot_threshold)
+        frac = 0.5 + 0.5 * _progress_fraction(left, max(kept, 1e-300),
+                                              settings.unshot_threshold * _SWEEP_GOAL)
         yield Step(frac, f"sweep {sweeps}, unshot {min(left / max(kept, 1e-300), 1.0):.2%}"
                    + _eta(t_start, frac), unshot_fraction=left / max(kept, 1e-300),
                    preview=lambda: np.maximum(emission + Lr + res, 0.0))

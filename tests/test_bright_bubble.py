@@ -58,3 +58,43 @@ def test_the_shade_sends_the_mean_of_its_bulbs_light(office):
     # The corners alone fall short by more than a percent; with the bubbles, within 0.3 %.
     assert sent_corners < 0.99 * sent_exact, sent_corners / sent_exact
     assert abs(sent / sent_exact - 1) < 3e-3, sent / sent_exact
+
+
+def test_the_table_takes_the_lamps_light_inside_its_elements(office):
+    """The bulb's light pools on the ceiling above its shade and on the floor under it, and the
+    corners' interpolation misses its bulge inside every element there (the lamp's first bounce
+    was 1 % short over those elements). The gather table's rays that land in them take their
+    bubbles, the Blender lights' as the emitters': with them the elements send their exact mean
+    within 0.3 %."""
+    scene, r = office
+    h, rows = r.hierarchy, r.cache.rows
+    saved = rows.saved["ray_gather"]
+    bubble = saved["light_bubble"]
+    assert bubble is not None
+    beta = solver_mod._light_bubble(h, bubble, scene.lights)
+    # The table's elements (the bright surfaces' rows send their own bubbles), quads.
+    bright = np.isin(h.element_patch, saved["secondary"])
+    e = bubble[0][~bright[bubble[0]] & (h.element_nverts[bubble[0]] == 4)]
+    assert len(e) >= 500
+    ev = h.element_vertices[e]
+    poly = h.receiver_position[ev]
+    s = (np.arange(6) + 0.5) / 6
+    wts = bilinear_weights(*[x.ravel() for x in np.meshgrid(s, s)])            # (36, 4)
+    pts = np.einsum("pc,kcj->kpj", wts, poly).reshape(-1, 3)
+    normals = np.repeat(h.receiver_normal[ev[:, 0]], len(wts), axis=0)
+    unit = direct_irradiance(scene.lights, pts, normals, rows.caster,
+                             1e-5 * h.diagonal, 16, np.random.default_rng(0),
+                             far=10 * h.diagonal, per_light=True)
+    exact = light_irradiance(unit, scene.lights).reshape(len(e), len(wts), 3).mean(axis=1)
+    rho = h.receiver_rho[ev[:, 0]]
+    E_corner = light_irradiance(r.cache.unit_direct[ev.ravel()], scene.lights).reshape(
+        len(e), 4, 3).mean(axis=1)
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    area = h.element_area[e]
+    sent_exact = float(area @ ((rho * exact / np.pi) @ lum))
+    sent_corners = float(area @ ((rho * E_corner / np.pi) @ lum))
+    # A quad's bubble 2s(1 − s) + 2t(1 − t) averages 2/3 of its centre's value.
+    sent = sent_corners + float(area @ ((2.0 / 3.0 * beta[e]) @ lum))
+    print(f"corners {sent_corners / sent_exact:.4f}, with bubbles {sent / sent_exact:.4f}")
+    assert sent_corners < 0.995 * sent_exact, sent_corners / sent_exact
+    assert abs(sent / sent_exact - 1) < 3e-3, sent / sent_exact
