@@ -240,7 +240,7 @@ def corrected_range(values, ref, z=1.645):
 
 def _range(lo_hi):
     lo, hi = lo_hi
-    return "" if lo is None else f" ({lo:.1%}–{hi:.1%})"
+    return "" if lo is None else f" ({lo:.2%}–{hi:.2%})"
 
 
 def time_at(points, error):
