@@ -2221,8 +2221,9 @@ _BUBBLE_MAX_RAYS = 1 << 23
 _BUBBLE_MIN = 0.005
 #: The Blender lights' bubbles (:func:`_light_bubbles_that_count`) where the light is smooth
 #: inside the element: every corner lit, and the centre within this share of its corners'
-#: interpolation — past it the element holds a shadow's edge, not a bulge (without the cut the
-#: office at 64 samples was 0.879 % off Cycles, with it 0.858 %).
+#: interpolation — past it the element holds a shadow's edge, not a bulge (the office at 64
+#: samples against Cycles, bubbles refined in penumbras as first tried: 0.879 % without the
+#: cut, 0.858 % with it).
 _LIGHT_BUBBLE_MAX = 0.25
 
 
