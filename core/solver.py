@@ -2372,6 +2372,25 @@ def receiver_clusters(h, caster=None, offset=0.0):
 _SWEEP_GOAL = 0.1
 
 
+def _trim_heap():
+    """Hand the C heap's free memory back to the system (glibc's ``malloc_trim``; nothing
+    elsewhere). Each sweep runs on a fresh worker thread (:func:`steps.in_background`), whose
+    allocator arena keeps what the sweep freed: the floor plan's peak grew ~20 MB a sweep."""
+    global _LIBC
+    if _LIBC is None:
+        try:
+            import ctypes
+            _LIBC = ctypes.CDLL("libc.so.6")
+            _LIBC.malloc_trim.argtypes = [ctypes.c_size_t]
+        except (OSError, AttributeError):
+            _LIBC = False
+    if _LIBC:
+        _LIBC.malloc_trim(0)
+
+
+_LIBC = None
+
+
 def _placed_lights(lights):
     """The point, spot and area lights of ``lights`` (not the world, not portals), or None."""
     if lights is None:
@@ -2819,6 +2838,7 @@ def _ray_gathering(ctx, settings):
         Lr = Lr + res
         sweeps += 1
         KL, res = yield from in_background(residual, Lr, fraction=0.5, message=f"sweep {sweeps}")
+        _trim_heap()
         gathers |= _scatter(h, KL, twin).max(axis=1) > 0
         power, last = ctx.rw @ res, power
         previous, final = final, _extrapolated(emission + Lr, res, last, power)
