@@ -201,14 +201,8 @@ def ref_spp(name, given=None):
 
 
 def reference(name, make, spp):
-    """(mean of two seeds, its noise σ) of scene ``name``, cached in bench/.cache under the
-    oracle's key (:func:`_oracle_key`)."""
-    ref = reference_seeds(name, make, spp)
-    return ref.mean, ref.noise
-
-
-def reference_seeds(name, make, spp):
-    """Scene ``name``'s :class:`Reference` at ``spp`` samples per texel, cached."""
+    """Scene ``name``'s :class:`Reference` at ``spp`` samples per texel, cached in bench/.cache
+    under the oracle's key (:func:`_oracle_key`)."""
     os.makedirs(CACHE, exist_ok=True)
     path = os.path.join(CACHE, f"{name}_ref{spp}_{_oracle_key()}.npz")
     if not os.path.exists(path):
@@ -324,7 +318,7 @@ def bench_scene(name, spp_list, ref_spp, lines, panels, speedups):
         n = sum(len(o.data.loops) for o in measured(objects))
         ref, noise, seeds = np.full((n, 3), 2.0), 0.0, None
     else:
-        seeds = reference_seeds(name, make, ref_spp)
+        seeds = reference(name, make, ref_spp)
         ref, noise = seeds.mean, seeds.noise
     lines += [f"### {name}", "", "| run | seconds | peak MB | error | corrected (90 % range) "
               "| notes |", "|---|---:|---:|---:|---:|---|"]

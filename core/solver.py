@@ -35,7 +35,7 @@ limits, and report an error estimate and the energy balance.
 """
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 import os
 import time
 
@@ -2372,23 +2372,25 @@ def receiver_clusters(h, caster=None, offset=0.0):
 _SWEEP_GOAL = 0.1
 
 
+@lru_cache(maxsize=None)
+def _malloc_trim():
+    """glibc's ``malloc_trim``, or None elsewhere."""
+    try:
+        import ctypes
+        trim = ctypes.CDLL("libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return None
+    trim.argtypes = [ctypes.c_size_t]
+    return trim
+
+
 def _trim_heap():
     """Hand the C heap's free memory back to the system (glibc's ``malloc_trim``; nothing
     elsewhere). Each sweep runs on a fresh worker thread (:func:`steps.in_background`), whose
     allocator arena keeps what the sweep freed: the floor plan's peak grew ~20 MB a sweep."""
-    global _LIBC
-    if _LIBC is None:
-        try:
-            import ctypes
-            _LIBC = ctypes.CDLL("libc.so.6")
-            _LIBC.malloc_trim.argtypes = [ctypes.c_size_t]
-        except (OSError, AttributeError):
-            _LIBC = False
-    if _LIBC:
-        _LIBC.malloc_trim(0)
-
-
-_LIBC = None
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
 
 
 def _placed_lights(lights):
@@ -2422,15 +2424,22 @@ def _bright_bubble(h, elements, bubble, lights):
     sub = _lights_subset(lights, names)
     if sub is None:
         return None
+    mean = np.where(h.element_nverts[elements] == 4, 2.0 / 3.0, 3.0 / 4.0)
+    return mean[:, None] * _light_excess(h, elements, centre, corners, sub)
+
+
+def _light_excess(h, elements, centre, corners, lights):
+    """(k, 3) the albedo × direct radiance of ``lights`` at the centres of ``elements`` (k,) less
+    the interpolation of their corners' there, from their irradiance per unit power at the
+    centres (k, l) and ``corners`` (k, 4, l), at the lights' powers now."""
     k, n = centre.shape
-    E_c = light_irradiance(centre, sub)                                       # (k, 3)
-    E_k = light_irradiance(corners.reshape(-1, n), sub).reshape(k, 4, 3)
+    E_c = light_irradiance(centre, lights)                                    # (k, 3)
+    E_k = light_irradiance(corners.reshape(-1, n), lights).reshape(k, 4, 3)
     ev = h.element_vertices[elements]
     w = _corner_weights(h)[elements]
     rho = h.receiver_rho[ev]                                                  # (k, 4, 3)
-    beta = (np.einsum("kc,kcj->kj", w, rho) * E_c - np.einsum("kc,kcj->kj", w, rho * E_k)) / np.pi
-    mean = np.where(h.element_nverts[elements] == 4, 2.0 / 3.0, 3.0 / 4.0)
-    return mean[:, None] * beta
+    return (np.einsum("kc,kcj->kj", w, rho) * E_c
+            - np.einsum("kc,kcj->kj", w, rho * E_k)) / np.pi
 
 
 def _light_bubbles_that_count(h, cand, names, got):
@@ -2463,15 +2472,8 @@ def _light_bubble(h, bubble, lights):
     sub = None if lights is None else _lights_subset(lights, names)
     if sub is None:
         return None
-    k, n = centre.shape
-    E_c = light_irradiance(centre, sub)                                       # (k, 3)
-    E_k = light_irradiance(corners.reshape(-1, n), sub).reshape(k, 4, 3)
-    ev = h.element_vertices[elements]
-    w = _corner_weights(h)[elements]
-    rho = h.receiver_rho[ev]                                                  # (k, 4, 3)
     beta = np.zeros((h.n_elements, 3))
-    beta[elements] = (np.einsum("kc,kcj->kj", w, rho) * E_c
-                      - np.einsum("kc,kcj->kj", w, rho * E_k)) / np.pi
+    beta[elements] = _light_excess(h, elements, centre, corners, sub)
     return beta
 
 
@@ -2654,10 +2656,13 @@ def _ray_gathering(ctx, settings):
         saved["sends"] = ((lands > 0) & (sealed > 0.25))[cluster]
         # Elements whose direct light bulges or sags between their corners (_BUBBLE_LIGHT_SAMPLES):
         # lit by an emitter, every corner open, not emitting themselves.
-        saved["bubble"] = bubble = None
-        if len(emitters) and not ctx.translucent and not table_emission.any():
-            open_ = np.where(rows.w > 0, live[ev], True).all(axis=1)
-            cand = np.flatnonzero(open_ & (emission[ev].max(axis=(1, 2)) <= 0))
+        saved["bubble"] = saved["light_bubble"] = bubble = None
+        bubbles = not ctx.translucent and not table_emission.any()
+        if bubbles:
+            open_ = np.where(rows.w > 0, live[ev], True).all(axis=1) \
+                & (emission[ev].max(axis=(1, 2)) <= 0)
+        if len(emitters) and bubbles:
+            cand = np.flatnonzero(open_)
             got = yield from in_background(rows.bubble_direct, emitters, em_rows, rep[cluster],
                                            cand, fraction=0.2, message="element centres")
             if got is not None:
@@ -2667,14 +2672,10 @@ def _ray_gathering(ctx, settings):
                 bubble = np.zeros(h.n_elements, bool)
                 bubble[saved["bubble"][0]] = True
         # …and the Blender lights' (a bulb's light pool on the ceiling above its shade).
-        saved["light_bubble"] = None
         placed = _placed_lights(ctx.lights)
-        if placed is not None and ctx.unit_direct is not None and not ctx.translucent \
-                and not table_emission.any():
-            open_ = np.where(rows.w > 0, live[ev], True).all(axis=1)
+        if placed is not None and ctx.unit_direct is not None and bubbles:
             lit_corner = (np.asarray(ctx.unit_direct)[ev] > 0) & (rows.w > 0)
-            cand = np.flatnonzero(open_ & lit_corner.any(axis=1)
-                                  & (emission[ev].max(axis=(1, 2)) <= 0))
+            cand = np.flatnonzero(open_ & lit_corner.any(axis=1))
             n_points = len(cand) + len(np.unique(ev[cand]))
             if len(cand) and n_points * len(placed) * int(settings.light_samples) \
                     <= _BUBBLE_MAX_RAYS:

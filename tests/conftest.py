@@ -21,6 +21,18 @@ def fresh_blend():
     radiosity_baker.unregister()
 
 
+def baked_office_core(visibility_samples):
+    """The core office (``demo_scenes.office`` with its lamp, no Blender) baked by ray
+    gathering with its cache kept: (scene, result); close ``result.cache`` after."""
+    from radiosity_baker.core import BakeSettings
+    from radiosity_baker.core import demo_scenes as ds
+    from radiosity_baker.core.pipeline import bake_steps
+    from radiosity_baker.core.steps import drive
+    scene = ds.to_scene(*ds.office(), ds.office_lamp())
+    settings = BakeSettings(solver="RAY_GATHER", visibility_samples=visibility_samples)
+    return scene, drive(bake_steps(scene, settings, keep_cache=True))
+
+
 def vertex_radiance(blender_object, name="Radiosity"):
     """(n_vertices, 3): mean over each vertex's corners of a CORNER colour attribute."""
     mesh = blender_object.data

@@ -4,20 +4,40 @@ between two rings of corners (ray gathering shoots such bright surfaces with ana
 import numpy as np
 import pytest
 
-from radiosity_baker.core import BakeSettings
-from radiosity_baker.core import demo_scenes as ds
+from conftest import baked_office_core
 from radiosity_baker.core import solver as solver_mod
 from radiosity_baker.core.hierarchy import bilinear_weights
 from radiosity_baker.core.lights import direct_irradiance, light_irradiance
-from radiosity_baker.core.pipeline import bake_steps
-from radiosity_baker.core.steps import drive
+
+
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+def _sent(scene, r, elements, n, light_samples):
+    """(exact, corners): the luminance power the lamp's direct light leaves the quads
+    ``elements`` with — its mean over n × n points of each (``light_samples`` shadow rays) —
+    and what the bilinear interpolation of their corners' light (the bake's) makes of it."""
+    h, rows = r.hierarchy, r.cache.rows
+    ev = h.element_vertices[elements]
+    s = (np.arange(n) + 0.5) / n
+    wts = bilinear_weights(*[x.ravel() for x in np.meshgrid(s, s)])            # (n², 4)
+    pts = np.einsum("pc,kcj->kpj", wts, h.receiver_position[ev]).reshape(-1, 3)
+    normals = np.repeat(h.receiver_normal[ev[:, 0]], len(wts), axis=0)
+    unit = direct_irradiance(scene.lights, pts, normals, rows.caster,
+                             1e-5 * h.diagonal, light_samples, np.random.default_rng(0),
+                             far=10 * h.diagonal, per_light=True)
+    exact = light_irradiance(unit, scene.lights).reshape(len(elements), len(wts), 3).mean(axis=1)
+    E_corner = light_irradiance(r.cache.unit_direct[ev.ravel()], scene.lights).reshape(
+        len(elements), 4, 3).mean(axis=1)
+    rho = h.receiver_rho[ev[:, 0]]
+    area = h.element_area[elements]
+    return (float(area @ ((rho * exact / np.pi) @ LUMINANCE)),
+            float(area @ ((rho * E_corner / np.pi) @ LUMINANCE)))
 
 
 @pytest.fixture(scope="module")
 def office():
-    scene = ds.to_scene(*ds.office(), ds.office_lamp())
-    r = drive(bake_steps(scene, BakeSettings(solver="RAY_GATHER", visibility_samples=4),
-                         keep_cache=True))
+    scene, r = baked_office_core(4)
     yield scene, r
     r.cache.close()
 
@@ -36,24 +56,10 @@ def test_the_shade_sends_the_mean_of_its_bulbs_light(office):
     facing = np.einsum("ij,ij->i", h.receiver_normal[ev[:, 0]], to_bulb) > 0
     quad = (h.element_nverts[bright] == 4) & facing
     assert quad.sum() >= 50
-    e, poly, ev, delta = bright[quad], poly[quad], ev[quad], delta[quad]
+    e, delta = bright[quad], delta[quad]
     # The exact mean of the bulb's light over each element: 8 × 8 points, 64 light samples.
-    s = (np.arange(8) + 0.5) / 8
-    wts = bilinear_weights(*[x.ravel() for x in np.meshgrid(s, s)])            # (64, 4)
-    pts = np.einsum("pc,kcj->kpj", wts, poly).reshape(-1, 3)
-    normals = np.repeat(h.receiver_normal[ev[:, 0]], len(wts), axis=0)
-    unit = direct_irradiance(scene.lights, pts, normals, rows.caster,
-                             1e-5 * h.diagonal, 64, np.random.default_rng(0),
-                             far=10 * h.diagonal, per_light=True)
-    exact = light_irradiance(unit, scene.lights).reshape(len(e), len(wts), 3).mean(axis=1)
-    rho = h.receiver_rho[ev[:, 0]]
-    E_corner = light_irradiance(r.cache.unit_direct[ev.ravel()], scene.lights).reshape(
-        len(e), 4, 3).mean(axis=1)
-    lum = np.array([0.2126, 0.7152, 0.0722])
-    area = h.element_area[e]
-    sent_exact = float(area @ ((rho * exact / np.pi) @ lum))
-    sent_corners = float(area @ ((rho * E_corner / np.pi) @ lum))
-    sent = sent_corners + float(area @ (delta @ lum))
+    sent_exact, sent_corners = _sent(scene, r, e, 8, 64)
+    sent = sent_corners + float(h.element_area[e] @ (delta @ LUMINANCE))
     print(f"corners {sent_corners / sent_exact:.4f}, with bubbles {sent / sent_exact:.4f}")
     # The corners alone fall short by more than a percent; with the bubbles, within 0.3 %.
     assert sent_corners < 0.99 * sent_exact, sent_corners / sent_exact
@@ -76,25 +82,9 @@ def test_the_table_takes_the_lamps_light_inside_its_elements(office):
     bright = np.isin(h.element_patch, saved["secondary"])
     e = bubble[0][~bright[bubble[0]] & (h.element_nverts[bubble[0]] == 4)]
     assert len(e) >= 500
-    ev = h.element_vertices[e]
-    poly = h.receiver_position[ev]
-    s = (np.arange(6) + 0.5) / 6
-    wts = bilinear_weights(*[x.ravel() for x in np.meshgrid(s, s)])            # (36, 4)
-    pts = np.einsum("pc,kcj->kpj", wts, poly).reshape(-1, 3)
-    normals = np.repeat(h.receiver_normal[ev[:, 0]], len(wts), axis=0)
-    unit = direct_irradiance(scene.lights, pts, normals, rows.caster,
-                             1e-5 * h.diagonal, 16, np.random.default_rng(0),
-                             far=10 * h.diagonal, per_light=True)
-    exact = light_irradiance(unit, scene.lights).reshape(len(e), len(wts), 3).mean(axis=1)
-    rho = h.receiver_rho[ev[:, 0]]
-    E_corner = light_irradiance(r.cache.unit_direct[ev.ravel()], scene.lights).reshape(
-        len(e), 4, 3).mean(axis=1)
-    lum = np.array([0.2126, 0.7152, 0.0722])
-    area = h.element_area[e]
-    sent_exact = float(area @ ((rho * exact / np.pi) @ lum))
-    sent_corners = float(area @ ((rho * E_corner / np.pi) @ lum))
+    sent_exact, sent_corners = _sent(scene, r, e, 6, 16)
     # A quad's bubble 2s(1 − s) + 2t(1 − t) averages 2/3 of its centre's value.
-    sent = sent_corners + float(area @ ((2.0 / 3.0 * beta[e]) @ lum))
+    sent = sent_corners + float(h.element_area[e] @ ((2.0 / 3.0 * beta[e]) @ LUMINANCE))
     print(f"corners {sent_corners / sent_exact:.4f}, with bubbles {sent / sent_exact:.4f}")
     assert sent_corners < 0.995 * sent_exact, sent_corners / sent_exact
     assert abs(sent / sent_exact - 1) < 3e-3, sent / sent_exact

@@ -5,19 +5,15 @@ not take a pair as wholly hidden (or lit) because its few probe rays agreed."""
 import numpy as np
 import pytest
 
-from radiosity_baker.core import BakeSettings
+from conftest import baked_office_core
 from radiosity_baker.core import demo_scenes as ds
 from radiosity_baker.core.formfactor import move_toward, point_polygon_form_factor
 from radiosity_baker.core.hierarchy import bilinear_weights
-from radiosity_baker.core.pipeline import bake_steps
-from radiosity_baker.core.steps import drive
 
 
 @pytest.fixture(scope="module")
 def office():
-    scene = ds.to_scene(*ds.office(), ds.office_lamp())
-    r = drive(bake_steps(scene, BakeSettings(solver="RAY_GATHER", visibility_samples=16),
-                         keep_cache=True))
+    scene, r = baked_office_core(16)
     yield scene, r
     r.cache.close()
 
