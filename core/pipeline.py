@@ -7,6 +7,7 @@ from typing import Callable, Dict, Optional, Tuple
 import numpy as np
 
 from .hierarchy import Hierarchy, build_hierarchy, refine, with_materials
+from .imprint import Imprinted, imprint
 from .lights import direct_irradiance, light_irradiance
 from .portals import with_openings
 from .raycast import RayCaster
@@ -122,13 +123,31 @@ class BakeResult:
     direct_irradiance: Optional[np.ndarray] = None
     #: The bake's :class:`BakeCache` when it was asked to keep one (or relit from one).
     cache: Optional["BakeCache"] = None
+    #: The faces the hierarchy was built on: those of :attr:`scene` (less coincident copies) cut
+    #: along the outlines of faces pressed against them (:mod:`core.imprint`). None: uncut.
+    imprint: Optional[Imprinted] = None
 
-    def hierarchy_face(self, face):
-        """(hierarchy face (k,), flipped (k,)) for faces of :attr:`scene`."""
+    def hierarchy_face(self, face, points=None):
+        """(hierarchy face (k,), flipped (k,)) for faces of :attr:`scene`; where faces were cut
+        into pieces, the piece holding each of ``points`` (k, 3) (without points, the first)."""
         face = np.asarray(face, np.int64)
         if self.face_map is None:
-            return face, np.zeros(len(face), bool)
-        return self.face_map[face], self.face_flip[face]
+            flip = np.zeros(len(face), bool)
+        else:
+            face, flip = self.face_map[face], self.face_flip[face]
+        if self.imprint is None:
+            return face, flip
+        if points is None:
+            return self.imprint.start[face], flip
+        return self.imprint.piece_at(face, np.asarray(points, np.float64), self.hierarchy), flip
+
+    def hierarchy_faces(self, face):
+        """(hierarchy faces (k,) — the pieces of one face of :attr:`scene` —, flipped)."""
+        red = face if self.face_map is None else int(self.face_map[face])
+        flip = False if self.face_map is None else bool(self.face_flip[face])
+        if self.imprint is None:
+            return np.array([red]), flip
+        return np.arange(self.imprint.start[red], self.imprint.start[red + 1]), flip
 
     def radiance_at(self, face, points):
         """Exitant radiance (k, 3) of the shown side at world ``points`` (k, 3) lying on faces
@@ -148,7 +167,7 @@ class BakeResult:
         h = self.hierarchy
         face = np.asarray(face, np.int64)
         side = self.face_side[face].astype(np.int64)
-        face, flip = self.hierarchy_face(face)
+        face, flip = self.hierarchy_face(face, points)
         side = side ^ flip.astype(np.int64)
         elem, wts = h.locate(face, h.grid.world_to_lattice(face, np.asarray(points, np.float64)))
         e = np.maximum(elem, 0) + side * (h.n_elements // 2)
@@ -175,21 +194,28 @@ _LOSS_WARNING = 0.05
 _AUTO_FLIP_RATIO = 0.01
 
 
-def _choose_sides(h, radiance, mode):
+def _choose_sides(cr, radiance, mode, hidden=None):
     """Per face, the side to show.
 
     'FRONT': the side the normal points to, as Cycles' bake. 'AUTO': the same, except where the
     front side is (nearly) unlit and the back side is lit — a floor with flipped normals in a
-    closed room, whose front side faces the void.
+    closed room, whose front side faces the void. Nearly unlit against the back *and* against the
+    scene: a luminaire housing's outside is lit by the room, its inside far more by the lamp's
+    back, and the outside is the one people see. Faces ``hidden`` (F,) bool — pressed against a
+    coplanar face, the housing's top on the ceiling — show their front, as Cycles' bake does.
     """
-    cr = h.corner_receiver                                  # (F, 4, 2)
-    valid = cr[..., 0] >= 0
+    valid = cr[..., 0] >= 0                                 # cr: (F, 4, 2) corner receivers
     lum = radiance @ LUMINANCE
     side_lum = np.where(valid[..., None], lum[np.maximum(cr, 0)], 0.0).sum(axis=1)   # (F, 2)
     if mode == "FRONT":
         side = np.zeros(len(cr), np.int8)
     else:
-        side = (side_lum[:, 0] < _AUTO_FLIP_RATIO * side_lum[:, 1]).astype(np.int8)
+        brightest = side_lum.max(axis=1)
+        typical = float(brightest[brightest > 0].mean()) if (brightest > 0).any() else 0.0
+        side = ((side_lum[:, 0] < _AUTO_FLIP_RATIO * side_lum[:, 1])
+                & (side_lum[:, 0] < _AUTO_FLIP_RATIO * typical)).astype(np.int8)
+        if hidden is not None:
+            side[hidden] = 0
     chosen = np.take_along_axis(cr, side[:, None, None].astype(np.int64).repeat(4, 1), axis=2)[..., 0]
     corner = np.where(valid[..., None], radiance[np.maximum(chosen, 0)], 0.0)
     return corner, side
@@ -272,7 +298,7 @@ def _drop_coincident(scene, coincident):
              "takes part in the lighting, the others show its result"])
 
 
-def _show_coincident(full, coincident, h, radiance, corner, side, mode):
+def _show_coincident(full, coincident, cr, radiance, corner, side, mode):
     """Corner radiance and sides for every face of ``full``: the coincident copies show the
     result of the face that took part (its other side where they face opposite ways).
 
@@ -292,7 +318,7 @@ def _show_coincident(full, coincident, h, radiance, corner, side, mode):
     full_side[keep] = side
     o = face_map[dup]
     shown = side[o] if mode == "AUTO" else dup_flip.astype(np.int8)
-    recv = h.corner_receiver[o[:, None], dup_corner, shown.astype(np.int64)[:, None]]   # (d, 4)
+    recv = cr[o[:, None], dup_corner, shown.astype(np.int64)[:, None]]   # (d, 4)
     valid = full.geometry.faces[dup] >= 0
     full_corner[dup] = np.where(valid[..., None], radiance[np.maximum(recv, 0)], 0.0)
     full_side[dup] = shown ^ dup_flip
@@ -539,13 +565,15 @@ class Preview:
     unshot_fraction: Optional[float]
 
 
-def _shown(full, coincident, h, L, mode):
+def _shown(full, coincident, imp, h, L, mode):
     """(scene, corner (F, 4, 3), side (F,), face_map, face_flip) for every face of ``full`` from
-    receiver radiance ``L`` on ``h`` (built from ``full`` without its coincident copies)."""
-    corner, side = _choose_sides(h, L, mode)
+    receiver radiance ``L`` on ``h`` (built from ``full`` without its coincident copies, cut
+    into the pieces of ``imp``)."""
+    cr = imp.corner_receiver(h)
+    corner, side = _choose_sides(cr, L, mode, imp.hidden_face)
     if not len(coincident[0]):
         return full, corner, side, None, None
-    corner, side, face_map, face_flip = _show_coincident(full, coincident, h, L, corner, side, mode)
+    corner, side, face_map, face_flip = _show_coincident(full, coincident, cr, L, corner, side, mode)
     return full, corner, side, face_map, face_flip
 
 
@@ -603,7 +631,8 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     def preview(hh, radiance, unshot):
         # A Preview of the receiver radiance ``radiance()`` on hierarchy ``hh``, made on call.
         def make():
-            sc, corner, side, _, _ = _shown(full, coincident, hh, radiance(), settings.side_output)
+            sc, corner, side, _, _ = _shown(full, coincident, imp, hh, radiance(),
+                                            settings.side_output)
             return Preview(sc, corner, side, unshot)
         return make
 
@@ -631,6 +660,11 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     scene, more = _drop_coincident(scene, coincident)
     warnings += more
     warnings += _small_next_to_the_offset(scene, tol)
+    element_size, patch_size = auto_sizes(scene, settings)
+    # Faces pressed against each other (a lamp on a wall, a housing on the ceiling) are cut along
+    # each other's outlines, so the light trapped between them stays there (core.imprint).
+    imp = imprint(scene, element_size, tol, settings.threads)
+    scene = imp.scene
     if relight:
         # A relight: the cached hierarchy with this scene's colours, the cached direct light
         # times the lights' new powers, the cached form factors; only the solve runs.
@@ -646,12 +680,11 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
             environment=scene.environment), 0.05, 0.95), hh=h)
         seconds["form_factors"] = sol.seconds_form_factors
         seconds["solve"] = time.perf_counter() - t - sol.seconds_form_factors
-        result = _finish(full, coincident, h, sol, sol.receiver_radiance, sol.gathered, settings,
+        result = _finish(full, coincident, imp, h, sol, sol.receiver_radiance, sol.gathered, settings,
                          warnings, seconds, cache.caster.rays_cast - rays0, cache.element_size,
                          cache.patch_size, E_direct, cache, relit=True)
         yield step(1.0, "done")
         return result
-    element_size, patch_size = auto_sizes(scene, settings)
     h = build_hierarchy(scene, element_size, patch_size, tol, depth=settings.max_depth)
     seconds["hierarchy"] = time.perf_counter() - t
     yield step(0.01, f"{h.n_patches // 2} patches, {h.n_elements // 2} elements")
@@ -762,7 +795,7 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
                        preview=preview(h, lambda L=L: L, sol.unshot_fraction))
         seconds["subdivide"] = time.perf_counter() - t
         rays = caster.rays_cast
-        result = _finish(full, coincident, h, sol, L, reached, settings, warnings, seconds, rays,
+        result = _finish(full, coincident, imp, h, sol, L, reached, settings, warnings, seconds, rays,
                          element_size, patch_size, E_direct, new_cache)
     except BaseException:
         if new_cache is not None:
@@ -777,7 +810,7 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     return result
 
 
-def _finish(full, coincident, h, sol, L, reached, settings, warnings, seconds, rays, element_size,
+def _finish(full, coincident, imp, h, sol, L, reached, settings, warnings, seconds, rays, element_size,
             patch_size, E_direct, cache, relit=False):
     """The checks, the shown corner radiance and the report of a solved bake → BakeResult."""
     sol = replace(sol, receiver_radiance=L, gathered=reached)
@@ -791,12 +824,13 @@ def _finish(full, coincident, h, sol, L, reached, settings, warnings, seconds, r
                         "fell between receivers (a bright spot on coarse elements, usually next to "
                         "a lamp) and is missing from the result: use a smaller Element Size or a "
                         "greater Split Depth. Where it falls inside a closed object (the back of "
-                        "an emitting panel in a luminaire's housing) nobody sees it")
+                        "an emitting panel in a luminaire's housing) or between a lamp and the "
+                        "surface it is pressed against, nobody sees it")
     if sol.unshot_fraction > settings.unshot_threshold:
         warnings.append(f"Stopped at the shot/time limit with {sol.unshot_fraction:.1%} of the power "
                         f"unshot (target {settings.unshot_threshold:.1%})")
     t = time.perf_counter()
-    scene, corner, side, face_map, face_flip = _shown(full, coincident, h, sol.receiver_radiance,
+    scene, corner, side, face_map, face_flip = _shown(full, coincident, imp, h, sol.receiver_radiance,
                                                       settings.side_output)
     seconds["output"] = time.perf_counter() - t
     if not np.isfinite(corner).all():  # never write NaN: this is a bug, not bad input
@@ -810,4 +844,5 @@ def _finish(full, coincident, h, sol, L, reached, settings, warnings, seconds, r
                      solver=sol.solver, iterations=sol.steps, error_estimate=sol.error_estimate,
                      energy=_energy_dict(sol.energy), relit=relit)
     log.info("bake: %s", rep.summary())
-    return BakeResult(scene, h, sol, corner, side, rep, face_map, face_flip, E_direct, cache)
+    return BakeResult(scene, h, sol, corner, side, rep, face_map, face_flip, E_direct, cache,
+                      None if imp.n_cut == 0 and not imp.hidden.any() else imp)

@@ -954,13 +954,15 @@ def write_refined_copies(export, result, attribute_name, context):
         faces = np.flatnonzero(geo.face_object == k)
         if len(faces) == 0:
             continue
-        elems = []
-        hf, flip = result.hierarchy_face(faces)
-        for f, g, fl in zip(faces, hf, flip):
-            a, b = h.face_elements[g], h.face_elements[g + 1]
-            ids = np.arange(a, b) + (E0 if bool(result.face_side[f]) != bool(fl) else 0)
-            elems.append(ids)
+        elems, elem_face = [], []
+        for f in faces:
+            pieces, fl = result.hierarchy_faces(f)
+            ids = np.concatenate([np.arange(h.face_elements[g], h.face_elements[g + 1])
+                                  for g in pieces])
+            elems.append(ids + (E0 if bool(result.face_side[f]) != fl else 0))
+            elem_face.append(np.full(len(ids), f))
         elems = np.concatenate(elems)
+        elem_face = np.concatenate(elem_face)
         # Boundary loops with T-vertices (conforming: no cracks where elements of different
         # levels meet); side-1 elements use the side-1 twins of the same receivers.
         side0 = elems % E0
@@ -991,7 +993,7 @@ def write_refined_copies(export, result, attribute_name, context):
             for slot in source.material_slots:
                 mesh.materials.append(slot.material)
             slot_names = [s.material.name if s.material else "(no material)" for s in source.material_slots]
-            face_mat = geo.face_material[np.repeat(faces, [h.face_elements[g + 1] - h.face_elements[g] for g in hf])]
+            face_mat = geo.face_material[elem_face]
             names_of = np.array(result.scene.materials.names, dtype=object)[face_mat]
             lookup = {n: i for i, n in enumerate(slot_names)}
             mat_of_face = np.array([lookup.get(n, 0) for n in names_of], np.int32)

@@ -124,3 +124,23 @@ def raw_mesh(name, vertices, faces, material, edges=()):
     obj = bpy.data.objects.new(name, mesh)
     bpy.context.scene.collection.objects.link(obj)
     return obj
+
+
+def box(name, lo, hi, material, bottom=None, open_bottom=False):
+    """An axis-aligned box from ``lo`` to ``hi`` as one object, normals outward; its bottom face
+    (the first) takes material ``bottom`` where given (a luminaire's emitting panel), or is left
+    out with ``open_bottom``."""
+    (x0, y0, z0), (x1, y1, z1) = lo, hi
+    verts = [(x0, y0, z0), (x1, y0, z0), (x1, y1, z0), (x0, y1, z0),
+             (x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1)]
+    faces = [(0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)]
+    obj = mesh_object(name, np.array(verts), np.array(faces[1:] if open_bottom else faces), material)
+    if bottom is not None and not open_bottom:
+        obj.data.materials.append(bottom)
+        obj.data.polygons[0].material_index = 1
+    return obj
+
+
+def quad(name, corners, material):
+    """One quad (4 corners, counter-clockwise around its normal) as an object."""
+    return mesh_object(name, np.array(corners, np.float64), np.array([[0, 1, 2, 3]]), material)

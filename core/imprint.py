@@ -1,0 +1,545 @@
+"""Outlines of nearby parallel faces cut into the faces behind them, so trapped light stays put.
+
+An Emission shader lights both sides of a lamp, so a luminaire's panel lights the inside of its
+housing, and a panel hung in front of a wall lights the wall behind it. In Cycles that light stays
+where it is (between the panel and the wall, inside the housing) but an element of the wall or the
+ceiling that reaches both under the lamp and beside it averages the trapped light with the room's
+and sends it into the room (a flush ceiling box: the whole room 13 % too bright). Subdividing the
+element only narrows the straddling strip. Cutting the face along the lamp's outline removes it:
+no element then lies on both sides of the outline, and visibility alone decides what leaves.
+
+Face ``B`` is cut into face ``A`` (and ``A`` into ``B``) when they are parallel, overlap seen along
+the normal, and lie closer than both an element and :data:`GAP_RATIO` × the smaller face: a box's
+top flush with the ceiling (gap 0, facing away from each other), a panel a millimetre or a
+centimetre in front of a wall, a rug on a floor. The pieces of a face are convex quads and
+triangles; every piece remembers its face so results go back onto the input mesh.
+"""
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .raycast import RayCaster
+from .scene import Geometry, Scene
+from .tolerances import TOLERANCES
+
+#: Faces closer than this share of the smaller one's size (√area) are cut into each other. Why:
+#: light trapped in a gap g fades within a few g of its rim, so beyond a quarter of the face the
+#: gap is open and ordinary subdivision follows the light.
+GAP_RATIO = 0.25
+#: Faces whose normals agree within this (|cos|) count as parallel (about 1.5°).
+PARALLEL = 0.99965
+#: Faces smaller than this share of the element size do not probe for neighbours. Why: a dense
+#: mesh's tiny triangles are each inside one element anyway; probing them costs rays, not light.
+MIN_PROBE = 1.0 / 16.0
+#: Rings past a free edge of a face held apart by a gap g: at g, RING_STEP·g, … (at most RINGS,
+#: none as wide as half an element). Why: see :func:`_outlines`; at s = g the glow has fallen
+#: to 0.15 of the rim's, at 4g to 0.015, at 16g to 0.001, and each ring's two rows of corners
+#: then hold its mean within a few per cent of the glow at the rim.
+RINGS = 4
+RING_STEP = 4.0
+#: A cut that would leave a piece smaller than this share of the face is not made. Why: slivers
+#: cost elements and receivers and hold no light worth separating.
+MIN_PIECE = 1e-4
+
+
+@dataclass(frozen=True)
+class Imprinted:
+    """A scene whose faces are cut along the outlines of the faces pressed against them.
+
+    Attributes
+    ----------
+    scene : Scene — the faces as pieces (a face that was not cut is its own single piece)
+    parent : (F', ) int64 — the input face of each piece, non-decreasing
+    start : (F + 1,) int64 — CSR offsets: the pieces of input face f are ``start[f]:start[f+1]``
+    hidden : (F',) bool — pieces inside the outline of a coplanar face (a housing's top against
+        the ceiling): nobody can see them
+    corner_piece, corner_slot : (F, 4) int64 — for each input face corner, the piece and its
+        corner that show it: a visible piece where one holds the corner, else the visible
+        piece corner of the same face nearest to it (−1 in a triangle's padding)
+    """
+
+    scene: Scene
+    parent: np.ndarray
+    start: np.ndarray
+    hidden: np.ndarray
+    corner_piece: np.ndarray
+    corner_slot: np.ndarray
+
+    @property
+    def n_cut(self) -> int:
+        """Input faces that were cut into more than one piece."""
+        return int((np.diff(self.start) > 1).sum())
+
+    @property
+    def hidden_face(self):
+        """(F,) bool: input faces all of whose pieces are hidden."""
+        count = np.diff(self.start)
+        return np.bincount(self.parent, self.hidden, minlength=len(count)) == count
+
+    def corner_receiver(self, h):
+        """(F, 4, 2) int64: the receiver showing each input face corner on each side, from the
+        hierarchy ``h`` built on :attr:`scene` (−1 in a triangle's padding)."""
+        cr = h.corner_receiver[np.maximum(self.corner_piece, 0), np.maximum(self.corner_slot, 0)]
+        return np.where((self.corner_piece >= 0)[..., None], cr, -1)
+
+    def piece_at(self, face, points, h):
+        """(k,) int64: the piece of input ``face`` (k,) holding each world point (k, 3); the
+        face's first piece where none does (a point off the face)."""
+        face = np.asarray(face, np.int64)
+        out = self.start[face].copy()
+        count = self.start[face + 1] - self.start[face]
+        todo = np.flatnonzero(count > 1)
+        for rank in range(int(count.max(initial=1))):
+            if not len(todo):
+                break
+            piece = self.start[face[todo]] + rank
+            elem, _ = h.locate(piece, h.grid.world_to_lattice(piece, points[todo]))
+            found = elem >= 0
+            out[todo[found]] = piece[found]
+            todo = todo[~found & (rank + 1 < count[todo])]
+        return out
+
+
+def identity(scene: Scene) -> Imprinted:
+    """Every face its own piece (nothing pressed against anything)."""
+    F = scene.geometry.n_faces
+    nv = np.where(scene.geometry.faces[:, 3] >= 0, 4, 3)
+    slot = np.where(np.arange(4)[None, :] < nv[:, None], np.arange(4)[None, :], -1)
+    piece = np.where(slot >= 0, np.arange(F)[:, None], -1)
+    return Imprinted(scene, np.arange(F), np.arange(F + 1), np.zeros(F, bool), piece, slot)
+
+
+def imprint(scene: Scene, element_size: float, tol=TOLERANCES, threads=0) -> Imprinted:
+    """Cut every face along the outlines of the parallel faces pressed against it (see module)."""
+    pairs = _pressed_pairs(scene.geometry, scene.diagonal, element_size, tol, threads)
+    if not len(pairs):
+        return identity(scene)
+    return _cut(scene, pairs, element_size, tol)
+
+
+@dataclass(frozen=True)
+class Pressed:
+    """Pairs of parallel faces closer than the gap rule, each unordered pair once.
+
+    a, b : (p,) int64 — the faces (a < b)
+    coplanar : (p,) bool — they lie in one plane (a housing's top on the ceiling)
+    gap : (p,) float64 — the narrowest gap the probes measured (0 where coplanar)
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    coplanar: np.ndarray
+    gap: np.ndarray
+
+    @staticmethod
+    def none() -> "Pressed":
+        return Pressed(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, bool),
+                       np.zeros(0))
+
+    def __len__(self) -> int:
+        return len(self.a)
+
+
+def _pressed_pairs(geo, diagonal, element_size, tol, threads):
+    """The :class:`Pressed` pairs, found by short rays along the normal from points of each
+    face."""
+    F = geo.n_faces
+    normal, area = geo.face_normals_and_areas()
+    size = np.sqrt(area)
+    c = geo.corners()
+    nv = np.where(geo.faces[:, 3] >= 0, 4, 3)
+    centre = np.where((nv == 4)[:, None], c.mean(axis=1), c[:, :3].mean(axis=1))
+    # A canonical normal per face (its largest component positive): parallel faces facing
+    # opposite ways fall in different classes, so a probe into the other class never meets
+    # the face it starts on, even where the two are coplanar.
+    axis = np.argmax(np.abs(normal), axis=1)
+    sign = np.sign(normal[np.arange(F), axis])
+    sign[sign == 0] = 1.0
+    m = normal * sign[:, None]
+    probe = np.flatnonzero((area > 0) & (size >= MIN_PROBE * element_size))
+    if not len(probe):
+        return Pressed.none()
+    # Probe points: the centre, halfway to each corner and close to each corner.
+    pts = [centre[probe]]
+    for frac in (0.5, 0.95):
+        for k in range(4):
+            pts.append(centre[probe] + frac * (c[probe, k] - centre[probe]))
+    pts = np.stack(pts, axis=1)                                     # (n, 9, 3)
+    src = np.repeat(probe, pts.shape[1])
+    pts = pts.reshape(-1, 3)
+    up = np.repeat(m[probe], 9, axis=0)
+    delta = tol.ray_offset * diagonal
+    tris = np.concatenate([c[:, [0, 1, 2]], c[nv == 4][:, [0, 2, 3]]])
+    tri_face = np.concatenate([np.arange(F), np.flatnonzero(nv == 4)])
+    found = []
+    for cls in (1.0, -1.0):
+        in_cls = sign[tri_face] == cls
+        if not in_cls.any():
+            continue
+        faces_cls = tri_face[in_cls]
+        caster = RayCaster(tris[in_cls], threads)
+        try:
+            for direction in (1.0, -1.0):
+                same = sign[src] == cls
+                # Into the other class: start on the near side of the own plane and cross it
+                # (a coplanar face there is met at t = delta); into the own class: start on the
+                # far side, so the own plane (and its coplanar neighbours) lies behind.
+                start = np.where(same, direction, -direction)[:, None] * delta
+                org = pts + up * start
+                prim, t = caster.intersect(org, up * direction)
+                hit = prim >= 0
+                gap = np.where(same, t + delta, np.abs(t - delta))
+                coplanar = ~same & (np.abs(t - delta) <= delta)
+                found.append((src[hit], faces_cls[prim[hit]], coplanar[hit], gap[hit]))
+        finally:
+            caster.close()
+    if not found:
+        return Pressed.none()
+    a, b, coplanar, gap = (np.concatenate(x) for x in zip(*found))
+    return _keep_pressed(a, b, coplanar, gap, normal, size, element_size)
+
+
+def _keep_pressed(a, b, coplanar, gap, normal, size, element_size):
+    """The probe hits (probing face, face hit, coplanar, gap) that satisfy the gap rule, as
+    unique unordered (A, B, coplanar) rows."""
+    parallel = np.abs(np.einsum("ij,ij->i", normal[a], normal[b])) >= PARALLEL
+    limit = np.minimum(element_size, GAP_RATIO * np.minimum(size[a], size[b]))
+    keep = (a != b) & parallel & (coplanar | (gap <= limit))
+    lo, hi = np.minimum(a, b)[keep], np.maximum(a, b)[keep]
+    cop = coplanar[keep]
+    if not len(lo):
+        return Pressed.none()
+    key = np.stack([lo, hi], 1)
+    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    flat = np.zeros(len(uniq), bool)
+    np.logical_or.at(flat, inv, cop)
+    nearest = np.full(len(uniq), np.inf)
+    np.minimum.at(nearest, inv, np.where(cop, 0.0, gap[keep]))
+    return Pressed(uniq[:, 0], uniq[:, 1], flat, nearest)
+
+
+#: States of a part of a face while it is cut (see :func:`_cut`).
+VISIBLE, HIDDEN, DROPPED = 0, 1, 2
+
+
+# --- cutting, in each face's plane -----------------------------------------------------------
+# A polygon vertex is a row [x, y, X, Y, Z, U, V, corner]: its coordinates in the face's plane,
+# its world position, its UV, and the face corner it is (−1 for a vertex a cut made).
+
+def _frame(corners):
+    """(origin, t1, t2) of a face's plane: t1 along its first edge, t2 = n × t1."""
+    o = corners[0]
+    n = np.cross(corners[1] - corners[0], corners[2] - corners[0])
+    if len(corners) == 4:
+        n = n + np.cross(corners[2] - corners[0], corners[3] - corners[0])
+    n = n / np.linalg.norm(n)
+    t1 = corners[1] - corners[0]
+    t1 = t1 / np.linalg.norm(t1)
+    return o, t1, np.cross(n, t1)
+
+
+def _area(poly):
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def _clip(poly, a, b):
+    """The part of convex ``poly`` left of the directed line a → b (Sutherland–Hodgman)."""
+    if not len(poly):
+        return poly
+    d = (b[0] - a[0]) * (poly[:, 1] - a[1]) - (b[1] - a[1]) * (poly[:, 0] - a[0])
+    out = []
+    n = len(poly)
+    for i in range(n):
+        j = (i + 1) % n
+        if d[i] >= 0:
+            out.append(poly[i])
+        if (d[i] >= 0) != (d[j] >= 0):
+            s = d[i] / (d[i] - d[j])
+            v = poly[i] + s * (poly[j] - poly[i])
+            v[7] = -1.0
+            out.append(v)
+    return _tidy(np.array(out)) if out else poly[:0]
+
+
+def _tidy(poly):
+    """``poly`` without repeated and collinear vertices (a cut through a corner leaves both)."""
+    if len(poly) < 3:
+        return poly[:0]
+    scale = max(float(np.ptp(poly[:, 0])), float(np.ptp(poly[:, 1])), 1e-300)
+    changed = True
+    while changed and len(poly) >= 3:
+        changed = False
+        prev, nxt = np.roll(poly, 1, axis=0), np.roll(poly, -1, axis=0)
+        cross = ((poly[:, 0] - prev[:, 0]) * (nxt[:, 1] - prev[:, 1])
+                 - (poly[:, 1] - prev[:, 1]) * (nxt[:, 0] - prev[:, 0]))
+        # Only vertices a cut made go: an input corner must stay, it carries its colour back.
+        flat = (np.abs(cross) <= 1e-12 * scale * scale) & (poly[:, 7] < 0)
+        if flat.any():
+            poly = np.delete(poly, int(np.argmax(flat)), axis=0)
+            changed = True
+    return poly if len(poly) >= 3 else poly[:0]
+
+
+def _split(piece, outline, min_area):
+    """``piece`` cut by the convex CCW ``outline`` (k, 2) → (outside pieces, inside or None).
+    None inside: no cut (no overlap, or only slivers would result)."""
+    inside, outs = piece, []
+    k = len(outline)
+    for i in range(k):
+        a, b = outline[i], outline[(i + 1) % k]
+        out = _clip(inside, b, a)
+        if len(out) and _area(out) >= min_area:
+            outs.append(out)
+            inside = _clip(inside, a, b)
+            if not len(inside) or _area(inside) < min_area:
+                return [], None
+    if not outs:
+        return [], inside          # wholly inside the outline
+    return outs, inside
+
+
+def _convex(corners2d):
+    """Whether a polygon (k, 2) is convex (either winding)."""
+    e = np.roll(corners2d, -1, axis=0) - corners2d
+    nxt = np.roll(e, -1, axis=0)
+    cross = e[:, 0] * nxt[:, 1] - e[:, 1] * nxt[:, 0]
+    return bool((cross > 0).all() or (cross < 0).all())
+
+
+def _offset(outline, push):
+    """Convex CCW ``outline`` (k, 2) with each edge i moved outwards by ``push[i]``."""
+    e = np.roll(outline, -1, axis=0) - outline
+    n = np.column_stack([e[:, 1], -e[:, 0]]) / np.linalg.norm(e, axis=1)[:, None]
+    d = np.einsum("ij,ij->i", n, outline) + push              # edge i: n_i · p = d_i
+    out = np.empty_like(outline)
+    for i in range(len(outline)):
+        j = i - 1                                              # vertex i joins edges i-1, i
+        m = np.array([n[j], n[i]])
+        out[i] = np.linalg.solve(m, [d[j], d[i]])
+    return out
+
+
+def _outlines(corners2d, free, gap, element_size):
+    """The outlines that cut a face seen in another's plane, largest first.
+
+    Where the two are apart (``gap`` > 0), light from the gap spills a few gaps past the face's
+    free edges (a lamp's back, glowing on the wall around it: the view factor of the lamp's back
+    from a point ``s`` beyond its rim is ½(1 − s/√(s² + g²))). Rings at g, 4g, 16g, … past each
+    free edge hold that glow in strips as narrow as it is, so no element beside the lamp takes
+    the rim's light at its corner and spreads it over its width. ``free`` (k,) bool: edges not
+    continued by a coplanar neighbour (a wall tile's edges are not a rim). The same rings inside
+    the rim hold what the room sees of the gap through its slit."""
+    if len(corners2d) == 4 and not _convex(corners2d):
+        return [q[::-1] if _area(_rows(q)) < 0 else q
+                for q in (corners2d[[0, 1, 2]], corners2d[[0, 2, 3]])]
+    if _area(_rows(corners2d)) < 0:
+        corners2d, free = corners2d[::-1], np.roll(free[::-1], -1)
+    if gap <= 0 or not free.any():
+        return [corners2d]
+    outer, inner = [], []
+    perimeter = np.linalg.norm(np.roll(corners2d, -1, axis=0) - corners2d, axis=1).sum()
+    deepest = _area(_rows(corners2d)) / perimeter          # a quarter of a square's side
+    width = gap
+    for _ in range(RINGS):
+        if width >= 0.5 * element_size:
+            break
+        outer.append(_offset(corners2d, np.where(free, width, 0.0)))
+        if width < deepest:
+            inner.append(_offset(corners2d, np.where(free, -width, 0.0)))
+        width *= RING_STEP
+    return outer[::-1] + [corners2d] + inner
+
+
+def _rows(corners2d):
+    """Polygon rows (see above) holding only plane coordinates, for :func:`_area`."""
+    return np.column_stack([corners2d, np.zeros((len(corners2d), 6))])
+
+
+def _free_edges(geo, normal, diagonal, tol):
+    """(F, 4) bool: edge k (corner k → k + 1) of each face is not shared with a parallel face of
+    the same orientation (edges past a triangle's third are False)."""
+    F = geo.n_faces
+    nv = np.where(geo.faces[:, 3] >= 0, 4, 3)
+    q = np.round(geo.corners() / (tol.coincident_corner * diagonal)).astype(np.int64)
+    k = np.arange(4)
+    nxt = np.where(k[None, :] + 1 < nv[:, None], k[None, :] + 1, 0)
+    a = q.reshape(-1, 3)
+    b = np.take_along_axis(q, nxt[..., None].repeat(3, 2), axis=1).reshape(-1, 3)
+    swap = _lex_greater(a, b)
+    key = np.concatenate([np.where(swap[:, None], b, a), np.where(swap[:, None], a, b)], axis=1)
+    idx = np.flatnonzero((k[None, :] < nv[:, None]).ravel())
+    face = idx // 4
+    _, inv, counts = np.unique(key[idx], axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    order = np.argsort(inv, kind="stable")
+    start = np.concatenate([[0], np.cumsum(counts)])[:-1]
+    shared = np.zeros(len(idx), bool)
+    # Edges met by two faces (the common case) at once, the rest (non-manifold) one by one.
+    two = np.flatnonzero(counts == 2)
+    e0, e1 = order[start[two]], order[start[two] + 1]
+    same = np.einsum("ij,ij->i", normal[face[e0]], normal[face[e1]]) > PARALLEL
+    shared[e0[same]] = shared[e1[same]] = True
+    for gi in np.flatnonzero(counts > 2):
+        members = order[start[gi]:start[gi] + counts[gi]]
+        fn = normal[face[members]]
+        together = (fn @ fn.T) > PARALLEL
+        np.fill_diagonal(together, False)
+        shared[members[together.any(axis=1)]] = True
+    free = np.zeros(F * 4, bool)
+    free[idx] = ~shared
+    return free.reshape(F, 4)
+
+
+def _lex_greater(x, y):
+    """(n,) bool: row x[i] > y[i] lexicographically (both (n, 3) int64)."""
+    out = np.zeros(len(x), bool)
+    decided = np.zeros(len(x), bool)
+    for j in range(x.shape[1]):
+        gt, lt = x[:, j] > y[:, j], x[:, j] < y[:, j]
+        out |= ~decided & gt
+        decided |= gt | lt
+    return out
+
+
+def _polygons(poly):
+    """A convex polygon (n ≥ 3 rows) as quads and a triangle: a fan of quads from vertex 0."""
+    n = len(poly)
+    out, i = [], 1
+    while i + 2 < n:
+        out.append(poly[[0, i, i + 1, i + 2]])
+        i += 2
+    if i + 1 < n:
+        out.append(poly[[0, i, i + 1]])
+    return out
+
+
+def _cut(scene, pairs, element_size, tol):
+    geo = scene.geometry
+    F = geo.n_faces
+    c = geo.corners()
+    nv = np.where(geo.faces[:, 3] >= 0, 4, 3)
+    uv = geo.face_uv if geo.face_uv is not None else np.zeros((F, 4, 2))
+    normal, area = geo.face_normals_and_areas()
+    free = _free_edges(geo, normal, scene.diagonal, tol)
+    # Smaller objects first (then smaller faces): where two coplanar faces overlap, the first keeps it.
+    object_area = np.bincount(geo.face_object, area, minlength=len(geo.object_names))
+    rank = np.empty(F, np.int64)
+    rank[np.lexsort((np.arange(F), area, object_area[geo.face_object]))] = np.arange(F)
+    # Who presses on whom: both ways.
+    against = {}
+    for a, b, cop, gap in zip(pairs.a, pairs.b, pairs.coplanar, pairs.gap):
+        against.setdefault(int(a), []).append((int(b), bool(cop), float(gap)))
+        against.setdefault(int(b), []).append((int(a), bool(cop), float(gap)))
+    pieces = {}      # face → list of (polygon rows, hidden)
+    for f, others in against.items():
+        o, t1, t2 = _frame(c[f, :nv[f]])
+        rel = c[f, :nv[f]] - o
+        poly = np.column_stack([rel @ t1, rel @ t2, c[f, :nv[f]], uv[f, :nv[f]],
+                                np.arange(nv[f], dtype=np.float64)])
+        min_area = MIN_PIECE * abs(_area(poly))
+        # Each part is visible, hidden, or dropped: of two coplanar faces overlapping, the
+        # overlap stays in the smaller object's (a housing's top) and leaves the larger's (the
+        # ceiling's), so one surface is there, not two each seeing what the other sees.
+        parts = [(poly, VISIBLE)]
+        for g, cop, gap in others:
+            rel_g = c[g, :nv[g]] - o
+            outline = np.column_stack([rel_g @ t1, rel_g @ t2])
+            inside_state = (HIDDEN if rank[f] < rank[g] else DROPPED) if cop else VISIBLE
+            for ring in _outlines(outline, free[g, :nv[g]], 0.0 if cop else gap, element_size):
+                nxt = []
+                for p, state in parts:
+                    outs, inside = (None, None) if state == DROPPED else _split(p, ring, min_area)
+                    if inside is None:
+                        nxt.append((p, state))
+                        continue
+                    nxt.extend((q, state) for q in outs)
+                    nxt.append((inside, max(state, inside_state)))
+                parts = nxt
+        kept = [(p, state == HIDDEN) for p, state in parts if state != DROPPED]
+        if len(parts) > 1 or parts[0][1] != VISIBLE:
+            pieces[f] = [(q, hid) for p, hid in kept for q in _polygons(p)]
+    if not pieces:
+        return identity(scene)
+    return _assemble(scene, pieces, nv)
+
+
+def _assemble(scene, pieces, nv):
+    """The pieces as a new Geometry, with the maps back to the input faces."""
+    geo = scene.geometry
+    F = geo.n_faces
+    verts = [geo.vertices]
+    n_vert = len(geo.vertices)
+    faces, face_of, loops, uvs, hidden, holder = [], [], [], [], [], []
+    base_uv = geo.face_uv if geo.face_uv is not None else np.zeros((F, 4, 2))
+    for f in range(F):
+        if f not in pieces:
+            faces.append(geo.faces[f])
+            face_of.append(f)
+            loops.append(geo.face_loops[f])
+            uvs.append(base_uv[f])
+            hidden.append(False)
+            holder.append(np.where(geo.faces[f] >= 0, np.arange(4), -1))
+            continue
+        for poly, hid in pieces[f]:
+            k = len(poly)
+            idx = np.full(4, -1, np.int64)
+            idx[:k] = n_vert + np.arange(k)
+            n_vert += k
+            verts.append(poly[:, 2:5])
+            corner = poly[:, 7].round().astype(np.int64)
+            lp = np.full(4, -1, np.int64)
+            lp[:k] = np.where(corner >= 0, geo.face_loops[f][np.maximum(corner, 0)], -1)
+            u = np.zeros((4, 2))
+            u[:k] = poly[:, 5:7]
+            held = np.full(4, -1, np.int64)
+            held[:k] = corner
+            faces.append(idx)
+            face_of.append(f)
+            loops.append(lp)
+            uvs.append(u)
+            hidden.append(hid)
+            holder.append(held)
+    parent = np.array(face_of, np.int64)
+    new_geo = Geometry(np.concatenate(verts), np.array(faces, np.int64),
+                       geo.face_object[parent], geo.face_material[parent],
+                       np.array(loops, np.int64), geo.object_names,
+                       None if geo.face_uv is None else np.array(uvs))
+    hidden = np.array(hidden, bool)
+    holder = np.array(holder, np.int64)            # (F', 4): input corner each piece corner is
+    start = np.searchsorted(parent, np.arange(F + 1))
+    corner_piece = np.full((F, 4), -1, np.int64)
+    corner_slot = np.full((F, 4), -1, np.int64)
+    # Visible pieces first, so they win where a hidden one holds the same corner.
+    for want_hidden in (True, False):
+        p, s = np.nonzero((holder >= 0) & (hidden[:, None] == want_hidden))
+        corner_piece[parent[p], holder[p, s]] = p
+        corner_slot[parent[p], holder[p, s]] = s
+    _show_visible_nearest(new_geo, parent, start, hidden, corner_piece, corner_slot, nv, geo)
+    return Imprinted(replace(scene, geometry=new_geo), parent, start, hidden, corner_piece,
+                     corner_slot)
+
+
+def _show_visible_nearest(new_geo, parent, start, hidden, corner_piece, corner_slot, nv, geo):
+    """Input corners held only by hidden pieces (a ceiling vertex under a housing) show the
+    nearest visible piece corner of their face: Blender interpolates a corner's colour over the
+    whole face, the visible part beside the housing too."""
+    valid = geo.faces >= 0
+    bad = np.argwhere(valid & ((corner_piece < 0) | hidden[np.maximum(corner_piece, 0)]))
+    if not len(bad):
+        return
+    pc = new_geo.corners()
+    pnv = np.where(new_geo.faces[:, 3] >= 0, 4, 3)
+    for f, k in bad:
+        cand = [(p, s) for p in range(start[f], start[f + 1]) if not hidden[p]
+                for s in range(pnv[p])]
+        if not cand:
+            if corner_piece[f, k] >= 0:
+                continue              # the whole face is hidden: its own piece shows it
+            cand = [(p, s) for p in range(start[f], start[f + 1]) for s in range(pnv[p])]
+            if not cand:
+                continue              # nothing of the face is left (it lay wholly under another)
+        where = geo.vertices[geo.faces[f, k]]
+        d = [np.linalg.norm(pc[p, s] - where) for p, s in cand]
+        corner_piece[f, k], corner_slot[f, k] = cand[int(np.argmin(d))]

@@ -1,0 +1,99 @@
+"""Faces pressed against each other are cut along each other's outlines (core/imprint.py): the
+pieces tile each input face exactly, pieces under a coplanar face are hidden and never show an
+input corner where a visible piece can, rings follow a lamp's free edges past a gap, and faces
+that are only neighbours (a tiled floor) or far apart are left whole."""
+import numpy as np
+
+from radiosity_baker.core import BakeSettings, bake_scene
+from radiosity_baker.core import demo_scenes as ds
+from radiosity_baker.core.demo_scenes import MeshSpec
+from radiosity_baker.core.imprint import RING_STEP, imprint
+
+ROOM = (2.0, 2.0, 1.5)
+MATERIALS = {"Wall": ((0.6,) * 3, (0.0,) * 3), "Housing": ((0.7,) * 3, (0.0,) * 3),
+             "Lamp": ((0.0,) * 3, (20.0,) * 3)}
+
+
+def _room(extra, resolution=4):
+    walls = ds.room_walls(ROOM)
+    specs = [MeshSpec(n, *ds.grid_quad(np.asarray(c, float), resolution, resolution), "Wall")
+             for n, c in walls.items()]
+    return ds.to_scene(specs + extra, MATERIALS)
+
+
+def _panel(gap):
+    x = ROOM[0] - gap
+    return MeshSpec("Panel", np.array([(x, 0.7, 0.5), (x, 0.7, 1.0), (x, 1.3, 1.0), (x, 1.3, 0.5)]),
+                    np.array([[0, 1, 2, 3]]), "Lamp")
+
+
+def _areas(geometry):
+    return geometry.face_normals_and_areas()[1]
+
+
+def test_pieces_tile_every_face_and_keep_its_corners():
+    scene = _room([ds.box_mesh("Housing", (0.7, 0.7, 1.45), (1.3, 1.3, 1.5), "Housing", 1)])
+    imp = imprint(scene, 0.16)
+    assert imp.n_cut > 0
+    per_face = np.bincount(imp.parent, _areas(imp.scene.geometry), minlength=scene.geometry.n_faces)
+    # The ceiling gives up what lies under the housing's top (0.36 m²): one surface is there.
+    ceiling = scene.geometry.face_object == scene.geometry.object_names.index("Ceiling")
+    assert np.allclose(per_face[~ceiling], _areas(scene.geometry)[~ceiling], rtol=1e-9, atol=1e-12)
+    assert np.isclose(_areas(scene.geometry)[ceiling].sum() - per_face[ceiling].sum(), 0.36)
+    # Every input corner is shown by a piece corner at the same place.
+    pc = imp.scene.geometry.corners()[imp.corner_piece, imp.corner_slot]
+    visible = ~imp.hidden[imp.corner_piece]
+    valid = scene.geometry.faces >= 0
+    at_corner = np.linalg.norm(pc - scene.geometry.corners(), axis=2) < 1e-12
+    # ... except the ceiling vertex under the housing: it shows the nearest visible corner.
+    under = valid & ~at_corner
+    shown = valid & ~imp.hidden_face[:, None]      # all but the housing's top, wholly hidden
+    assert under.sum() == 4 and visible[shown].all() and at_corner[valid & ~under].all()
+    centre = np.array([1.0, 1.0, 1.5])
+    assert np.allclose(scene.geometry.corners()[under], centre)
+
+
+def test_a_housing_top_against_the_ceiling_is_hidden():
+    scene = _room([ds.box_mesh("Housing", (0.7, 0.7, 1.45), (1.3, 1.3, 1.5), "Housing", 1)])
+    imp = imprint(scene, 0.16)
+    geo = imp.scene.geometry
+    hidden_area = _areas(geo)[imp.hidden]
+    # The housing's top (0.36 m²), nothing else: the ceiling under it is gone.
+    assert np.isclose(hidden_area.sum(), 0.36)
+    top = scene.geometry.face_object == scene.geometry.object_names.index("Housing")
+    assert imp.hidden_face.sum() == 1 and imp.hidden_face[top].sum() == 1
+
+
+def test_rings_follow_a_panel_in_front_of_a_wall():
+    gap = 0.001
+    scene = _room([_panel(gap)])
+    imp = imprint(scene, 0.16)
+    geo = imp.scene.geometry
+    wall = np.flatnonzero(np.isin(imp.parent, np.flatnonzero(
+        scene.geometry.face_object == scene.geometry.object_names.index("Right"))))
+    c = geo.corners()[wall]
+    ys = np.unique(np.round(c[..., 1], 9))
+    # Cuts at the rim (y = 0.7) and at g, 4g, 16g, 64g on either side of it.
+    want = [0.7 + s * gap * RING_STEP ** k for k in range(4) for s in (-1, 1)] + [0.7]
+    for y in want:
+        assert np.isclose(ys, y, atol=1e-9).any(), y
+
+
+def test_neighbours_and_far_faces_are_left_whole():
+    scene = _room([_panel(0.3)])              # a tiled room, a panel well clear of the wall
+    imp = imprint(scene, 0.16)
+    assert imp.n_cut == 0 and not imp.hidden.any()
+
+
+def test_a_flush_housing_bakes_within_the_invariants():
+    """Strict mode (reciprocity, row sums, energy books) on a room with a flush housing and a
+    panel a millimetre from a wall: the pieces are ordinary faces to every solver."""
+    lamp = MeshSpec("Lamp", np.array([(0.7, 0.7, 1.45), (0.7, 1.3, 1.45), (1.3, 1.3, 1.45),
+                                      (1.3, 0.7, 1.45)]), np.array([[0, 1, 2, 3]]), "Lamp")
+    housing = ds.box_mesh("Housing", (0.7, 0.7, 1.45), (1.3, 1.3, 1.5), "Housing", 1,
+                          open_bottom=True)
+    scene = _room([housing, lamp, _panel(0.001)])
+    for solver in ("GAUSS_SEIDEL", "RAY_GATHER", "PROGRESSIVE"):
+        r = bake_scene(scene, BakeSettings(solver=solver, strict=True))
+        assert r.imprint is not None and np.isfinite(r.corner_radiance).all()
+        assert r.corner_radiance.shape[0] == scene.geometry.n_faces
