@@ -171,30 +171,44 @@ def _pressed_pairs(geo, diagonal, element_size, tol, threads):
     delta = tol.ray_offset * diagonal
     tris = np.concatenate([c[:, [0, 1, 2]], c[nv == 4][:, [0, 2, 3]]])
     tri_face = np.concatenate([np.arange(F), np.flatnonzero(nv == 4)])
-    found = []
-    for cls in (1.0, -1.0):
-        in_cls = sign[tri_face] == cls
-        if not in_cls.any():
-            continue
-        faces_cls = tri_face[in_cls]
-        caster = RayCaster(tris[in_cls], threads)
-        try:
-            for direction in (1.0, -1.0):
+    casters = {}
+    try:
+        for cls in (1.0, -1.0):
+            in_cls = sign[tri_face] == cls
+            if in_cls.any():
+                casters[cls] = (RayCaster(tris[in_cls], threads), tri_face[in_cls])
+        found = []
+        for direction in (1.0, -1.0):
+            # Per probe, the nearest face past its own plane along ``direction``, in either
+            # class: a face with another between (a housing's top between the ceiling and the
+            # panel under it) is not pressed against it.
+            near_gap = np.full(len(pts), np.inf)
+            near_face = np.full(len(pts), -1)
+            near_cop = np.zeros(len(pts), bool)
+            for cls, (caster, faces_cls) in casters.items():
                 same = sign[src] == cls
                 # Into the other class: start on the near side of the own plane and cross it
                 # (a coplanar face there is met at t = delta); into the own class: start on the
                 # far side, so the own plane (and its coplanar neighbours) lies behind.
                 start = np.where(same, direction, -direction)[:, None] * delta
-                org = pts + up * start
-                prim, t = caster.intersect(org, up * direction)
-                hit = prim >= 0
-                gap = np.where(same, t + delta, np.abs(t - delta))
-                coplanar = ~same & (np.abs(t - delta) <= delta)
-                found.append((src[hit], faces_cls[prim[hit]], coplanar[hit], gap[hit]))
-        finally:
+                prim, t = caster.intersect(pts + up * start, up * direction)
+                coplanar = ~same & (prim >= 0) & (np.abs(t - delta) <= delta)
+                gap = np.where(same, t + delta, t - delta)
+                better = (prim >= 0) & (coplanar | (gap > 0)) & (gap < near_gap)
+                near_gap[better] = np.where(coplanar, 0.0, gap)[better]
+                near_face[better] = faces_cls[prim[better]]
+                near_cop[better] = coplanar[better]
+            hit = near_face >= 0
+            a, b, cop, gap = src[hit], near_face[hit], near_cop[hit], near_gap[hit]
+            # A gap both faces see only with their backs is the inside of a closed object (a
+            # table top over its underside): nothing is trapped there.
+            toward = direction * sign[a]                # > 0: b lies in front of a
+            b_faces_a = -toward * np.einsum("ij,ij->i", normal[a], normal[b]) > 0
+            inside = (toward < 0) & ~b_faces_a & ~cop
+            found.append((a[~inside], b[~inside], cop[~inside], gap[~inside]))
+    finally:
+        for caster, _ in casters.values():
             caster.close()
-    if not found:
-        return Pressed.none()
     a, b, coplanar, gap = (np.concatenate(x) for x in zip(*found))
     return _keep_pressed(a, b, coplanar, gap, normal, size, element_size)
 
@@ -241,7 +255,7 @@ def _frame(corners):
 
 def _area(poly):
     x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    return 0.5 * float(np.dot(x[:-1], y[1:]) - np.dot(y[:-1], x[1:]) + x[-1] * y[0] - y[-1] * x[0])
 
 
 def _clip(poly, a, b):
@@ -267,11 +281,13 @@ def _tidy(poly):
     """``poly`` without repeated and collinear vertices (a cut through a corner leaves both)."""
     if len(poly) < 3:
         return poly[:0]
-    scale = max(float(np.ptp(poly[:, 0])), float(np.ptp(poly[:, 1])), 1e-300)
+    xy = poly[:, :2]
+    scale = max(float((xy.max(axis=0) - xy.min(axis=0)).max()), 1e-300)
     changed = True
     while changed and len(poly) >= 3:
         changed = False
-        prev, nxt = np.roll(poly, 1, axis=0), np.roll(poly, -1, axis=0)
+        n = len(poly)
+        prev, nxt = poly[np.arange(-1, n - 1)], poly[np.arange(1, n + 1) % n]
         cross = ((poly[:, 0] - prev[:, 0]) * (nxt[:, 1] - prev[:, 1])
                  - (poly[:, 1] - prev[:, 1]) * (nxt[:, 0] - prev[:, 0]))
         # Only vertices a cut made go: an input corner must stay, it carries its colour back.
@@ -285,6 +301,15 @@ def _tidy(poly):
 def _split(piece, outline, min_area):
     """``piece`` cut by the convex CCW ``outline`` (k, 2) → (outside pieces, inside or None).
     None inside: no cut (no overlap, or only slivers would result)."""
+    # Most calls decide at once: every vertex on the inner side of every edge (wholly inside),
+    # or all on the outer side of one edge (no overlap).
+    a, b = outline, np.roll(outline, -1, axis=0)
+    d = ((b[:, None, 0] - a[:, None, 0]) * (piece[None, :, 1] - a[:, None, 1])
+         - (b[:, None, 1] - a[:, None, 1]) * (piece[None, :, 0] - a[:, None, 0]))  # (k, n)
+    if (d >= 0).all():
+        return [], piece
+    if (d <= 0).all(axis=1).any():
+        return [], None
     inside, outs = piece, []
     k = len(outline)
     for i in range(k):
@@ -357,10 +382,13 @@ def _rows(corners2d):
     return np.column_stack([corners2d, np.zeros((len(corners2d), 6))])
 
 
-def _free_edges(geo, normal, diagonal, tol):
-    """(F, 4) bool: edge k (corner k → k + 1) of each face is not shared with a parallel face of
-    the same orientation (edges past a triangle's third are False)."""
+def _free_edges(geo, normal, diagonal, tol, faces):
+    """(F, 4) bool, filled for ``faces`` (k,) only: edge k (corner k → k + 1) of the face is not
+    shared with a parallel face of the same orientation (False past a triangle's third edge)."""
     F = geo.n_faces
+    free = np.zeros((F, 4), bool)
+    if not len(faces):
+        return free
     nv = np.where(geo.faces[:, 3] >= 0, 4, 3)
     q = np.round(geo.corners() / (tol.coincident_corner * diagonal)).astype(np.int64)
     k = np.arange(4)
@@ -369,27 +397,30 @@ def _free_edges(geo, normal, diagonal, tol):
     b = np.take_along_axis(q, nxt[..., None].repeat(3, 2), axis=1).reshape(-1, 3)
     swap = _lex_greater(a, b)
     key = np.concatenate([np.where(swap[:, None], b, a), np.where(swap[:, None], a, b)], axis=1)
-    idx = np.flatnonzero((k[None, :] < nv[:, None]).ravel())
+    valid = (k[None, :] < nv[:, None]).ravel()
+    # Only edges that might be the asked faces' partners: the same hash (a collision merely
+    # costs a ring).
+    h = (key * np.array([1, 31, 961, 29791, 923521, 28629151], np.int64)).sum(axis=1)
+    mine = np.zeros(F * 4, bool)
+    mine[(np.asarray(faces)[:, None] * 4 + k[None, :]).ravel()] = True
+    mine &= valid
+    idx = np.flatnonzero(valid & np.isin(h, h[mine]))
     face = idx // 4
     _, inv, counts = np.unique(key[idx], axis=0, return_inverse=True, return_counts=True)
     inv = inv.ravel()
     order = np.argsort(inv, kind="stable")
-    start = np.concatenate([[0], np.cumsum(counts)])[:-1]
+    first = np.concatenate([[0], np.cumsum(counts)])[:-1]
     shared = np.zeros(len(idx), bool)
-    # Edges met by two faces (the common case) at once, the rest (non-manifold) one by one.
-    two = np.flatnonzero(counts == 2)
-    e0, e1 = order[start[two]], order[start[two] + 1]
-    same = np.einsum("ij,ij->i", normal[face[e0]], normal[face[e1]]) > PARALLEL
-    shared[e0[same]] = shared[e1[same]] = True
-    for gi in np.flatnonzero(counts > 2):
-        members = order[start[gi]:start[gi] + counts[gi]]
+    for gi in np.flatnonzero(counts > 1):
+        members = order[first[gi]:first[gi] + counts[gi]]
         fn = normal[face[members]]
         together = (fn @ fn.T) > PARALLEL
         np.fill_diagonal(together, False)
         shared[members[together.any(axis=1)]] = True
-    free = np.zeros(F * 4, bool)
-    free[idx] = ~shared
-    return free.reshape(F, 4)
+    flat = free.reshape(-1)
+    flat[idx] = ~shared
+    flat &= mine
+    return free
 
 
 def _lex_greater(x, y):
@@ -422,7 +453,9 @@ def _cut(scene, pairs, element_size, tol):
     nv = np.where(geo.faces[:, 3] >= 0, 4, 3)
     uv = geo.face_uv if geo.face_uv is not None else np.zeros((F, 4, 2))
     normal, area = geo.face_normals_and_areas()
-    free = _free_edges(geo, normal, scene.diagonal, tol)
+    emits = scene.materials.emission[geo.face_material].max(axis=1) > 0
+    coverers = np.unique(np.concatenate([pairs.a, pairs.b]))
+    free = _free_edges(geo, normal, scene.diagonal, tol, coverers[emits[coverers]])
     # Smaller objects first (then smaller faces): where two coplanar faces overlap, the first keeps it.
     object_area = np.bincount(geo.face_object, area, minlength=len(geo.object_names))
     rank = np.empty(F, np.int64)
@@ -447,10 +480,16 @@ def _cut(scene, pairs, element_size, tol):
             rel_g = c[g, :nv[g]] - o
             outline = np.column_stack([rel_g @ t1, rel_g @ t2])
             inside_state = (HIDDEN if rank[f] < rank[g] else DROPPED) if cop else VISIBLE
-            for ring in _outlines(outline, free[g, :nv[g]], 0.0 if cop else gap, element_size):
+            # Rings only past an emitter's rim: what spills from a dark gap (the ceiling over a
+            # housing 1 cm under it) is the room's own light, which its corners already see.
+            glow = gap if emits[g] and not cop else 0.0
+            for ring in _outlines(outline, free[g, :nv[g]], glow, element_size):
+                lo, hi = ring.min(axis=0), ring.max(axis=0)
                 nxt = []
                 for p, state in parts:
-                    outs, inside = (None, None) if state == DROPPED else _split(p, ring, min_area)
+                    apart = (state == DROPPED or (p[:, :2].max(axis=0) <= lo).any()
+                             or (p[:, :2].min(axis=0) >= hi).any())
+                    outs, inside = (None, None) if apart else _split(p, ring, min_area)
                     if inside is None:
                         nxt.append((p, state))
                         continue
@@ -469,19 +508,16 @@ def _assemble(scene, pieces, nv):
     """The pieces as a new Geometry, with the maps back to the input faces."""
     geo = scene.geometry
     F = geo.n_faces
-    verts = [geo.vertices]
-    n_vert = len(geo.vertices)
-    faces, face_of, loops, uvs, hidden, holder = [], [], [], [], [], []
     base_uv = geo.face_uv if geo.face_uv is not None else np.zeros((F, 4, 2))
-    for f in range(F):
-        if f not in pieces:
-            faces.append(geo.faces[f])
-            face_of.append(f)
-            loops.append(geo.face_loops[f])
-            uvs.append(base_uv[f])
-            hidden.append(False)
-            holder.append(np.where(geo.faces[f] >= 0, np.arange(4), -1))
-            continue
+    whole = np.ones(F, bool)
+    whole[list(pieces)] = False
+    # Faces left whole keep their rows; the pieces of cut ones follow, each face's together.
+    faces, face_of = [geo.faces[whole]], [np.flatnonzero(whole)]
+    loops, uvs = [geo.face_loops[whole]], [base_uv[whole]]
+    hidden = [np.zeros(int(whole.sum()), bool)]
+    holder = [np.where(geo.faces[whole] >= 0, np.arange(4)[None, :], -1)]
+    verts, n_vert = [geo.vertices], len(geo.vertices)
+    for f in sorted(pieces):
         for poly, hid in pieces[f]:
             k = len(poly)
             idx = np.full(4, -1, np.int64)
@@ -495,19 +531,22 @@ def _assemble(scene, pieces, nv):
             u[:k] = poly[:, 5:7]
             held = np.full(4, -1, np.int64)
             held[:k] = corner
-            faces.append(idx)
-            face_of.append(f)
-            loops.append(lp)
-            uvs.append(u)
-            hidden.append(hid)
-            holder.append(held)
-    parent = np.array(face_of, np.int64)
-    new_geo = Geometry(np.concatenate(verts), np.array(faces, np.int64),
+            faces.append(idx[None])
+            face_of.append(np.array([f]))
+            loops.append(lp[None])
+            uvs.append(u[None])
+            hidden.append(np.array([hid]))
+            holder.append(held[None])
+    parent = np.concatenate(face_of)
+    order = np.argsort(parent, kind="stable")
+    parent = parent[order]
+    new_geo = Geometry(np.concatenate(verts), np.concatenate(faces)[order],
                        geo.face_object[parent], geo.face_material[parent],
-                       np.array(loops, np.int64), geo.object_names,
-                       None if geo.face_uv is None else np.array(uvs))
-    hidden = np.array(hidden, bool)
-    holder = np.array(holder, np.int64)            # (F', 4): input corner each piece corner is
+                       np.concatenate(loops)[order], geo.object_names,
+                       None if geo.face_uv is None else np.concatenate(uvs)[order])
+    hidden = np.concatenate(hidden)[order]
+    holder = np.concatenate(holder)[order]
+    # holder (F', 4): the input corner each piece corner is (−1: a corner a cut made).
     start = np.searchsorted(parent, np.arange(F + 1))
     corner_piece = np.full((F, 4), -1, np.int64)
     corner_slot = np.full((F, 4), -1, np.int64)

@@ -652,6 +652,7 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
             texel_size = np.sqrt(w_area / np.maximum(t_area, 1e-300))
             n_tex = len(tex.x)
             radiance = np.zeros((n_tex, 3))
+            hidden = np.zeros(n_tex, bool)
             moved_total = 0
             for a in range(0, n_tex, _TEXEL_CHUNK):
                 b = min(a + _TEXEL_CHUNK, n_tex)
@@ -672,6 +673,13 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
                 # probe and shadow-test from inside the neighbouring wall.
                 pts = move_toward(pts, face_centre[face][:, None, :], 4 * offset)
                 centre = move_toward(centre, face_centre[face], 4 * offset)
+                # Samples under a face pressed against this one (a housing on the ceiling) see
+                # the inside of the housing: they leave the texel's mean; a texel with none
+                # left is hidden.
+                seen = ~result.hidden_at(np.repeat(face, k), pts.reshape(-1, 3)).reshape(b - a, k)
+                hidden[a:b] = ~seen.any(axis=1)
+                w_k = np.where(hidden[a:b, None], 1.0, seen.astype(np.float64))
+                w_k /= w_k.sum(axis=1, keepdims=True)
                 # Samples behind a wall / inside an object: move the texel's points out together.
                 tangent = e1[tri] / np.maximum(np.linalg.norm(e1[tri], axis=1, keepdims=True), 1e-300)
                 moved_c, moved = _move_out(caster, tri_n, centre, nrm, tangent,
@@ -684,7 +692,7 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
                 rot = rng.random((len(P), 2))
                 E_k = _point_irradiance(result, P, N, caster, offset, per_sample, rng,
                                         rot).reshape(b - a, k, 3)
-                E = E_k.mean(axis=1)
+                E = np.einsum("nk,nkc->nc", w_k, E_k)
                 if textured:
                     # With the albedo the indirect light was reflected with, interpolated the
                     # same way: the texel's own texture value replaces it below.
@@ -707,8 +715,8 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
                         rho_k = albedo_at(scene, np.repeat(face, k), bary,
                                           np.asarray(tgt.corner, np.int64)[tri_k]).reshape(
                                               b - a, k, 3)
-                        rho_t = rho_k.mean(axis=1)
-                        L = emission[face] + (rho_k * E_k).mean(axis=1) / np.pi + ind * np.where(
+                        rho_t = np.einsum("nk,nkc->nc", w_k, rho_k)
+                        L = emission[face] + np.einsum("nk,nkc->nc", w_k, rho_k * E_k) / np.pi + ind * np.where(
                             rho_i > 0, rho_t / np.where(rho_i > 0, rho_i, 1.0), 1.0)
                     else:
                         L = emission[face] + rho[face] * E / np.pi + ind
@@ -718,8 +726,8 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
                         Nt = -np.repeat(nrm[trans], k, axis=0)
                         Et = _point_irradiance(result, Pt, Nt, caster, offset, per_sample, rng,
                                                rng.random((len(Pt), 2)))
-                        L[trans] += (tau[face[trans]] * Et.reshape(len(trans), k, 3).mean(axis=1)
-                                     / np.pi)
+                        L[trans] += (tau[face[trans]] * np.einsum(
+                            "nk,nkc->nc", w_k[trans], Et.reshape(len(trans), k, 3)) / np.pi)
                     radiance[a:b] = L
                 done += b - a
                 yield Step(0.1 + 0.9 * done / max(total, 1),
@@ -727,8 +735,13 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
             image = np.zeros((tgt.height, tgt.width, 3))
             image[tex.y, tex.x] = radiance
             mask = tex.mask(tgt.width, tgt.height)
-            image = dilate(image, mask, max(int(settings.lightmap_padding), 2) + 2, fill_rest=True)
-            image = stitch_seams(image, mask, *seam_edges(geo, tgt, result.shown_side(tface)))
+            # Texels nobody sees (under a housing pressed against the ceiling) take their
+            # visible neighbours' light as padding does: they hold the housing's inside, which
+            # bilinear filtering would bleed past its outline.
+            shown = mask.copy()
+            shown[tex.y[hidden], tex.x[hidden]] = False
+            image = dilate(image, shown, max(int(settings.lightmap_padding), 2) + 2, fill_rest=True)
+            image = stitch_seams(image, shown, *seam_edges(geo, tgt, result.shown_side(tface)))
             if not np.isfinite(image).all():   # never write NaN: a bug, not bad input
                 raise FloatingPointError("Non-finite lightmap texel computed; nothing was written")
             out.append(Lightmap(image.astype(np.float32), mask, moved_total,

@@ -149,6 +149,19 @@ class BakeResult:
             return np.array([red]), flip
         return np.arange(self.imprint.start[red], self.imprint.start[red + 1]), flip
 
+    def hidden_at(self, face, points):
+        """(k,) bool: world ``points`` (k, 3) on faces ``face`` (k,) of :attr:`scene` that lie
+        where the face is pressed against a coplanar one (a ceiling under a housing's top, the
+        top itself): nobody sees them."""
+        face = np.asarray(face, np.int64)
+        if self.imprint is None:
+            return np.zeros(len(face), bool)
+        points = np.asarray(points, np.float64)
+        piece, _ = self.hierarchy_face(face, points)
+        h = self.hierarchy
+        elem, _ = h.locate(piece, h.grid.world_to_lattice(piece, points))
+        return (elem < 0) | self.imprint.hidden[piece]
+
     def radiance_at(self, face, points):
         """Exitant radiance (k, 3) of the shown side at world ``points`` (k, 3) lying on faces
         ``face`` (k,) of :attr:`scene` (the validated scene: validation may split warped quads and

@@ -179,3 +179,40 @@ def test_trapped_light_stays_trapped(fresh_blend, room):
         failures += [f"{room} ({solver}) {f}" for f in
                      _judge(objects, reference, f"{room} {solver}", skip, solver=solver)]
     assert not failures, "; ".join(failures)
+
+
+#: Lightmaps: texels per metre, and the bound on each surface's mean over its texels (Cycles'
+#: texels at 256 spp are noisier than its corners: a texel is one sample set, a corner ten).
+LIGHTMAP_DENSITY = 16.0
+LIGHTMAP_SAMPLES = 256
+
+
+@pytest.mark.parametrize("room", ["flush_box", "wall_panel_1mm"])
+def test_trapped_light_stays_trapped_in_lightmaps(fresh_blend, room):
+    """The same rooms baked to one shared lightmap: each room surface's mean over its texels
+    within 2 % of Cycles' image bake on the same UVs (texels under the housing left out)."""
+    import radiosity_baker
+    import lightmap_oracle
+    from radiosity_baker.operators import adapter
+
+    objects = ROOMS[room][0]()
+    report = radiosity_baker.bake(output="LIGHTMAP", lightmap_shared=True,
+                                  lightmap_density=LIGHTMAP_DENSITY)
+    ours = lightmap_oracle.read_image(report.lightmaps[0])
+    H, W = ours.shape[:2]
+    uv = adapter.LIGHTMAP_UV
+    cyc = lightmap_oracle.bake_image(objects, uv, W, H, samples=LIGHTMAP_SAMPLES)
+    failures, lines = [], []
+    for o in objects:
+        if o.name in ("Panel", "Housing"):
+            continue
+        x, y, world = lightmap_oracle.texel_world(o, uv, W, H)
+        under = ((world[:, 2] > ROOM[2] - 1e-6) & (world[:, 0] > FOOT[0]) & (world[:, 0] < FOOT[1])
+                 & (world[:, 1] > FOOT[0]) & (world[:, 1] < FOOT[1]))
+        a, b = luminance(ours[y, x][~under]), luminance(cyc[y, x][~under])
+        ratio = a.mean() / b.mean()
+        lines.append(f"{o.name} {ratio:.3f}")
+        if abs(ratio - 1.0) > MEAN_TOLERANCE:
+            failures.append(f"{o.name}: mean {ratio:.3f} of Cycles'")
+    print(f"{room} lightmap, mean over texels vs Cycles: {', '.join(lines)}; {report.summary()}")
+    assert not failures, "; ".join(failures)
