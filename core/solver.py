@@ -2132,6 +2132,10 @@ def _gathering(ctx, settings, jacobi):
         KL = K @ L
         return KL, L0 + _scatter(h, KL, ctx.twin) - L
 
+    # Sweeps cost no rays, so they go as far as ray gathering's (_SWEEP_GOAL): stopped at the
+    # threshold itself, the ambient term spread the last 0.8 % over every surface by its albedo,
+    # and a luminaire housing's dim outer sides read 2.4 % over Cycles (0.2 % at a tenth).
+    goal = settings.unshot_threshold * _SWEEP_GOAL
     KL, res = residual(L)
     while True:
         unshot_abs = ctx.rw @ np.abs(res)
@@ -2139,7 +2143,7 @@ def _gathering(ctx, settings, jacobi):
         escaped = float((ctx.rw @ L - landed) @ LUMINANCE)
         kept = ctx.emitted - escaped
         left = float(unshot_abs @ LUMINANCE)
-        if ctx.emitted <= 0 or left <= settings.unshot_threshold * kept:
+        if ctx.emitted <= 0 or left <= goal * kept:
             break
         if sweeps >= max_sweeps or time.perf_counter() - t_start > settings.max_seconds:
             break
@@ -2163,7 +2167,7 @@ def _gathering(ctx, settings, jacobi):
             KL_c, res_c = residual(L + corr)
             if (ctx.rw @ np.abs(res_c)) @ LUMINANCE < (ctx.rw @ np.abs(res)) @ LUMINANCE:
                 L, KL, res = L + corr, KL_c, res_c
-        frac = 0.5 + 0.5 * _progress_fraction(left, max(kept, 1e-300), settings.unshot_threshold)
+        frac = 0.5 + 0.5 * _progress_fraction(left, max(kept, 1e-300), goal)
         yield Step(frac, f"sweep {sweeps}, unshot {min(left / max(kept, 1e-300), 1.0):.2%}"
                    + _eta(t_solve, (frac - 0.5) * 2), unshot_fraction=left / max(kept, 1e-300),
                    preview=lambda: np.maximum(L + res, 0.0))
@@ -2425,21 +2429,49 @@ def _bright_bubble(h, elements, bubble, lights):
     if sub is None:
         return None
     mean = np.where(h.element_nverts[elements] == 4, 2.0 / 3.0, 3.0 / 4.0)
-    return mean[:, None] * _light_excess(h, elements, centre, corners, sub)
+    return mean[:, None] * _light_excess(h, elements, centre, corners, sub)[elements]
 
 
 def _light_excess(h, elements, centre, corners, lights):
-    """(k, 3) the albedo × direct radiance of ``lights`` at the centres of ``elements`` (k,) less
+    """(E, 3) the albedo × direct radiance of ``lights`` at the centres of ``elements`` (k,) less
     the interpolation of their corners' there, from their irradiance per unit power at the
-    centres (k, l) and ``corners`` (k, 4, l), at the lights' powers now."""
+    centres (k, l) and ``corners`` (k, 4, l), at the lights' powers now (see :func:`_excess`)."""
     k, n = centre.shape
     E_c = light_irradiance(centre, lights)                                    # (k, 3)
     E_k = light_irradiance(corners.reshape(-1, n), lights).reshape(k, 4, 3)
+    return _excess(h, elements, E_c / np.pi, E_k / np.pi)
+
+
+def _excess(h, elements, centre, corners):
+    """(E, 3) what ``elements`` (k,) send beyond their corners' interpolation: albedo × the light
+    arriving at their centres (k, 3) less the interpolation of albedo × the light at their
+    corners (k, 4, 3); a translucent element's other side sends its transmittance's share (the
+    inside of a lamp shade lit by a lamp on the floor: without it the room around a translucent
+    pyramid was 2.5 % dark at 16 cm elements). 0 for the other elements."""
     ev = h.element_vertices[elements]
     w = _corner_weights(h)[elements]
-    rho = h.receiver_rho[ev]                                                  # (k, 4, 3)
-    return (np.einsum("kc,kcj->kj", w, rho) * E_c
-            - np.einsum("kc,kcj->kj", w, rho * E_k)) / np.pi
+    beta = np.zeros((h.n_elements, 3))
+    for albedo, target in ((h.receiver_rho, elements), (h.receiver_tau, _twin_elements(h, elements))):
+        a = albedo[ev]                                                        # (k, 4, 3)
+        if target is not elements and not a.any():
+            continue
+        beta[target] += (np.einsum("kc,kcj->kj", w, a) * centre
+                         - np.einsum("kc,kcj->kj", w, a * corners))
+    return beta
+
+
+def _mark_bubbles(h, mask, elements):
+    """Set ``mask`` (E,) for ``elements`` with a bubble, and for the other side of the
+    translucent ones (:func:`_excess` sends their share there)."""
+    mask[elements] = True
+    ev = h.element_vertices[elements]
+    mask[_twin_elements(h, elements)[h.receiver_tau[ev].max(axis=(1, 2)) > 0]] = True
+
+
+def _twin_elements(h, elements):
+    """The elements on the other side of ``elements``."""
+    E = h.n_elements
+    return (np.asarray(elements, np.int64) + E // 2) % E
 
 
 def _light_bubbles_that_count(h, cand, names, got):
@@ -2472,9 +2504,7 @@ def _light_bubble(h, bubble, lights):
     sub = None if lights is None else _lights_subset(lights, names)
     if sub is None:
         return None
-    beta = np.zeros((h.n_elements, 3))
-    beta[elements] = _light_excess(h, elements, centre, corners, sub)
-    return beta
+    return _light_excess(h, elements, centre, corners, sub)
 
 
 def _bubbles_that_count(got, cand, corners):
@@ -2506,13 +2536,7 @@ def _bubble_light(h, bubble, inc_em):
     light = unit[:, None] * h.patch_emission[patch]
     centre = np.stack([np.bincount(pair, light[:, c], minlength=len(elements))
                        for c in range(3)], axis=1)
-    ev = h.element_vertices[elements]
-    rho = h.receiver_rho[ev]                                              # (b, 4, 3)
-    w = _corner_weights(h)[elements]
-    beta = np.zeros((h.n_elements, 3))
-    beta[elements] = (np.einsum("kc,kcj->kj", w, rho) * centre
-                      - np.einsum("kc,kcj->kj", w, rho * inc_em[ev]))
-    return beta
+    return _excess(h, elements, centre, inc_em[h.element_vertices[elements]])
 
 
 def _contact_correction(h, data, lights=None, beta=None):
@@ -2657,7 +2681,7 @@ def _ray_gathering(ctx, settings):
         # Elements whose direct light bulges or sags between their corners (_BUBBLE_LIGHT_SAMPLES):
         # lit by an emitter, every corner open, not emitting themselves.
         saved["bubble"] = saved["light_bubble"] = bubble = None
-        bubbles = not ctx.translucent and not table_emission.any()
+        bubbles = not table_emission.any()
         if bubbles:
             open_ = np.where(rows.w > 0, live[ev], True).all(axis=1) \
                 & (emission[ev].max(axis=(1, 2)) <= 0)
@@ -2670,7 +2694,7 @@ def _ray_gathering(ctx, settings):
                 saved["bubble"] = _bubbles_that_count(got, cand, corner_unit)
             if saved["bubble"] is not None:
                 bubble = np.zeros(h.n_elements, bool)
-                bubble[saved["bubble"][0]] = True
+                _mark_bubbles(h, bubble, saved["bubble"][0])
         # …and the Blender lights' (a bulb's light pool on the ceiling above its shade).
         placed = _placed_lights(ctx.lights)
         if placed is not None and ctx.unit_direct is not None and bubbles:
@@ -2686,7 +2710,7 @@ def _ray_gathering(ctx, settings):
             if saved["light_bubble"] is not None:
                 if bubble is None:
                     bubble = np.zeros(h.n_elements, bool)
-                bubble[saved["light_bubble"][0]] = True
+                _mark_bubbles(h, bubble, saved["light_bubble"][0])
         parts = yield from in_background(rows.ray_corner_table, rep[gatherers], n_rays,
                                          live, 11, bubble, fraction=0.2,
                                          message="casting gather rays")

@@ -181,6 +181,40 @@ def test_trapped_light_stays_trapped(fresh_blend, room):
     assert not failures, "; ".join(failures)
 
 
+#: The pyramid's own reference takes more samples: its walls are lit only through it (at 128
+#: spp their corners' noise is 4–6 %).
+PYRAMID_SAMPLES = 512
+#: Each of its surfaces, and the mean of its four walls (see the test).
+PYRAMID_SURFACE_TOLERANCE = 0.03
+PYRAMID_WALLS_TOLERANCE = 0.02
+
+
+def test_light_under_a_translucent_pyramid_stays_under_it(fresh_blend):
+    """The seed's translucent pyramid over an emitting square lying 1 mm above the floor: the
+    square's back lights the floor under it only. Before the cut the room read +1.6…3.5 % and
+    the pyramid +3.9 % (its square's rim glow spread over 16 cm floor elements).
+
+    Held to 3 % per surface and 2 % for the walls' mean, not 2 % per surface: what is left is
+    not trapped light but the translucent faces' discretisation — with the square 20 cm up,
+    where nothing is cut, the walls read 0.7–2 % under Cycles; at half the element size 0.8–1.6 %
+    — and ray gathering's noise between the four walls, which are alike (1.6 % apart)."""
+    objects = _pyramid_lamp(0.001)
+    ref_a, ref_b = _reference(objects, PYRAMID_SAMPLES)
+    import radiosity_baker
+    report = radiosity_baker.bake()
+    ratios = {}
+    for surface, (name, loops) in _surfaces(objects).items():
+        ours = luminance(corner_radiance(next(o for o in objects if o.name == name)))[loops]
+        a, b = luminance(ref_a[name])[loops], luminance(ref_b[name])[loops]
+        ratios[surface] = ours.mean() / (0.5 * (a.mean() + b.mean()))
+    walls = np.mean([ratios[w] for w in ("Front", "Back", "Left", "Right")])
+    print(f"pyramid lamp 1 mm: mean ratio vs Cycles "
+          f"{', '.join(f'{k} {v:.3f}' for k, v in ratios.items())}; walls {walls:.3f}; "
+          f"{report.summary()}")
+    assert all(abs(r - 1.0) <= PYRAMID_SURFACE_TOLERANCE for r in ratios.values()), ratios
+    assert abs(walls - 1.0) <= PYRAMID_WALLS_TOLERANCE
+
+
 #: Lightmaps: texels per metre, and the bound on each surface's mean over its texels (Cycles'
 #: texels at 256 spp are noisier than its corners: a texel is one sample set, a corner ten).
 LIGHTMAP_DENSITY = 16.0
