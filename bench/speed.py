@@ -70,8 +70,9 @@ def _oracle_key():
         return hashlib.sha1(f.read()).hexdigest()[:8]
 
 #: Our settings on the curve: (label, keyword arguments of radiosity_baker.bake). Every run
-#: shows each face's normal side (``side_output="FRONT"``), as Cycles' bake does: the default
-#: *Auto* would show the inside of the office's lamp shade, lit at point-blank range.
+#: shows each face's normal side (``side_output="FRONT"``), as Cycles' bake does (the default
+#: *Auto* showed the inside of the office's lamp shade, lit at point-blank range, until it
+#: looked at the scene's light too; it now shows the outside, and the figures are the same).
 _FRONT = dict(side_output="FRONT")
 #: The ray-gather sweep comes first (:data:`SWEEP` points): its curve is interpolated.
 OURS = [

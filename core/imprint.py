@@ -53,9 +53,9 @@ class Imprinted:
     start : (F + 1,) int64 — CSR offsets: the pieces of input face f are ``start[f]:start[f+1]``
     hidden : (F',) bool — pieces inside the outline of a coplanar face (a housing's top against
         the ceiling): nobody can see them
-    corner_piece, corner_slot : (F, 4) int64 — for each input face corner, the piece and its
-        corner that show it: a visible piece where one holds the corner, else the visible
-        piece corner of the same face nearest to it (−1 in a triangle's padding)
+    corner_piece, corner_slot : (F, 4) int64 — for each input face corner, the visible piece
+        and its corner that show it (−1 in a triangle's padding, and where no visible piece
+        holds the corner: it lies under a face pressed against it, and shows 0)
     """
 
     scene: Scene
@@ -550,35 +550,11 @@ def _assemble(scene, pieces, nv):
     start = np.searchsorted(parent, np.arange(F + 1))
     corner_piece = np.full((F, 4), -1, np.int64)
     corner_slot = np.full((F, 4), -1, np.int64)
-    # Visible pieces first, so they win where a hidden one holds the same corner.
-    for want_hidden in (True, False):
-        p, s = np.nonzero((holder >= 0) & (hidden[:, None] == want_hidden))
-        corner_piece[parent[p], holder[p, s]] = p
-        corner_slot[parent[p], holder[p, s]] = s
-    _show_visible_nearest(new_geo, parent, start, hidden, corner_piece, corner_slot, nv, geo)
+    # Only visible pieces show an input corner: one under a face pressed against it (a ceiling
+    # vertex under a housing) shows nothing, 0, as Cycles' bake does there (its rays meet the
+    # coincident face at once).
+    p, k = np.nonzero((holder >= 0) & ~hidden[:, None])
+    corner_piece[parent[p], holder[p, k]] = p
+    corner_slot[parent[p], holder[p, k]] = k
     return Imprinted(replace(scene, geometry=new_geo), parent, start, hidden, corner_piece,
                      corner_slot)
-
-
-def _show_visible_nearest(new_geo, parent, start, hidden, corner_piece, corner_slot, nv, geo):
-    """Input corners held only by hidden pieces (a ceiling vertex under a housing) show the
-    nearest visible piece corner of their face: Blender interpolates a corner's colour over the
-    whole face, the visible part beside the housing too."""
-    valid = geo.faces >= 0
-    bad = np.argwhere(valid & ((corner_piece < 0) | hidden[np.maximum(corner_piece, 0)]))
-    if not len(bad):
-        return
-    pc = new_geo.corners()
-    pnv = np.where(new_geo.faces[:, 3] >= 0, 4, 3)
-    for f, k in bad:
-        cand = [(p, s) for p in range(start[f], start[f + 1]) if not hidden[p]
-                for s in range(pnv[p])]
-        if not cand:
-            if corner_piece[f, k] >= 0:
-                continue              # the whole face is hidden: its own piece shows it
-            cand = [(p, s) for p in range(start[f], start[f + 1]) for s in range(pnv[p])]
-            if not cand:
-                continue              # nothing of the face is left (it lay wholly under another)
-        where = geo.vertices[geo.faces[f, k]]
-        d = [np.linalg.norm(pc[p, s] - where) for p, s in cand]
-        corner_piece[f, k], corner_slot[f, k] = cand[int(np.argmin(d))]

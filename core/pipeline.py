@@ -332,7 +332,7 @@ def _show_coincident(full, coincident, cr, radiance, corner, side, mode):
     o = face_map[dup]
     shown = side[o] if mode == "AUTO" else dup_flip.astype(np.int8)
     recv = cr[o[:, None], dup_corner, shown.astype(np.int64)[:, None]]   # (d, 4)
-    valid = full.geometry.faces[dup] >= 0
+    valid = (full.geometry.faces[dup] >= 0) & (recv >= 0)
     full_corner[dup] = np.where(valid[..., None], radiance[np.maximum(recv, 0)], 0.0)
     full_side[dup] = shown ^ dup_flip
     return full_corner, full_side, face_map, face_flip

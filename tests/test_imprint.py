@@ -1,6 +1,6 @@
 """Faces pressed against each other are cut along each other's outlines (core/imprint.py): the
-pieces tile each input face exactly, pieces under a coplanar face are hidden and never show an
-input corner where a visible piece can, rings follow a lamp's free edges past a gap, and faces
+pieces tile each input face (less the overlap a coplanar face keeps), pieces under a coplanar
+face are hidden and show no input corner, rings follow a lamp's free edges past a gap, and faces
 that are only neighbours (a tiled floor) or far apart are left whole."""
 import numpy as np
 
@@ -40,17 +40,19 @@ def test_pieces_tile_every_face_and_keep_its_corners():
     ceiling = scene.geometry.face_object == scene.geometry.object_names.index("Ceiling")
     assert np.allclose(per_face[~ceiling], _areas(scene.geometry)[~ceiling], rtol=1e-9, atol=1e-12)
     assert np.isclose(_areas(scene.geometry)[ceiling].sum() - per_face[ceiling].sum(), 0.36)
-    # Every input corner is shown by a piece corner at the same place.
-    pc = imp.scene.geometry.corners()[imp.corner_piece, imp.corner_slot]
-    visible = ~imp.hidden[imp.corner_piece]
+    # Every input corner is shown by a visible piece corner at the same place, but the
+    # ceiling vertex under the housing (and the housing's top, wholly against the ceiling):
+    # they show nothing, as Cycles' bake, whose rays meet the coincident face at once.
     valid = scene.geometry.faces >= 0
+    shown = valid & (imp.corner_piece >= 0)
+    pc = imp.scene.geometry.corners()[imp.corner_piece, imp.corner_slot]
     at_corner = np.linalg.norm(pc - scene.geometry.corners(), axis=2) < 1e-12
-    # ... except the ceiling vertex under the housing: it shows the nearest visible corner.
-    under = valid & ~at_corner
-    shown = valid & ~imp.hidden_face[:, None]      # all but the housing's top, wholly hidden
-    assert under.sum() == 4 and visible[shown].all() and at_corner[valid & ~under].all()
-    centre = np.array([1.0, 1.0, 1.5])
-    assert np.allclose(scene.geometry.corners()[under], centre)
+    assert at_corner[shown].all() and not imp.hidden[imp.corner_piece[shown]].any()
+    top = scene.geometry.face_object == scene.geometry.object_names.index("Housing")
+    under = valid & ~shown & ~imp.hidden_face[:, None]
+    assert under.sum() == 4
+    assert np.allclose(scene.geometry.corners()[under], [1.0, 1.0, 1.5])
+    assert not shown[imp.hidden_face].any() and imp.hidden_face[top].sum() == 1
 
 
 def test_a_housing_top_against_the_ceiling_is_hidden():
