@@ -434,6 +434,18 @@ def _lex_greater(x, y):
     return out
 
 
+def _centre_inside(poly, outlines):
+    """Whether the centroid of ``poly`` lies inside one of the convex ``outlines``."""
+    x = poly[:, :2].mean(axis=0)
+    for outline in outlines:
+        for q in _outlines(outline, np.zeros(len(outline), bool), 0.0, 1.0):
+            a, b = q, np.roll(q, -1, axis=0)
+            if (((b[:, 0] - a[:, 0]) * (x[1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (x[0] - a[:, 0]))
+                    >= 0).all():
+                return True
+    return False
+
+
 def _polygons(poly):
     """A convex polygon (n ≥ 3 rows) as quads and a triangle: a fan of quads from vertex 0."""
     n = len(poly)
@@ -455,7 +467,7 @@ def _cut(scene, pairs, element_size, tol):
     normal, area = geo.face_normals_and_areas()
     emits = scene.materials.emission[geo.face_material].max(axis=1) > 0
     coverers = np.unique(np.concatenate([pairs.a, pairs.b]))
-    free = _free_edges(geo, normal, scene.diagonal, tol, coverers[emits[coverers]])
+    free = _free_edges(geo, normal, scene.diagonal, tol, coverers)
     # Smaller objects first (then smaller faces): where two coplanar faces overlap, the first keeps it.
     object_area = np.bincount(geo.face_object, area, minlength=len(geo.object_names))
     rank = np.empty(F, np.int64)
@@ -473,16 +485,23 @@ def _cut(scene, pairs, element_size, tol):
                                 np.arange(nv[f], dtype=np.float64)])
         min_area = MIN_PIECE * abs(_area(poly))
         # Each part is visible, hidden, or dropped: of two coplanar faces overlapping, the
-        # overlap stays in the smaller object's (a housing's top) and leaves the larger's (the
-        # ceiling's), so one surface is there, not two each seeing what the other sees.
+        # overlap stays in the smaller object's face (a housing's top: not cut, hidden where it
+        # lies against the other) and leaves the larger's (the ceiling's), so one surface is
+        # there, not two each seeing what the other sees.
         parts = [(poly, VISIBLE)]
+        keeps = []
         for g, cop, gap in others:
             rel_g = c[g, :nv[g]] - o
             outline = np.column_stack([rel_g @ t1, rel_g @ t2])
-            inside_state = (HIDDEN if rank[f] < rank[g] else DROPPED) if cop else VISIBLE
+            if cop and rank[f] < rank[g]:
+                keeps.append(outline)
+                continue
+            if not cop and not free[g].any():
+                continue              # a ceiling tile's edges over a housing are no rim
             # Rings only past an emitter's rim: what spills from a dark gap (the ceiling over a
             # housing 1 cm under it) is the room's own light, which its corners already see.
             glow = gap if emits[g] and not cop else 0.0
+            inside_state = DROPPED if cop else VISIBLE
             for ring in _outlines(outline, free[g, :nv[g]], glow, element_size):
                 lo, hi = ring.min(axis=0), ring.max(axis=0)
                 nxt = []
@@ -496,6 +515,9 @@ def _cut(scene, pairs, element_size, tol):
                     nxt.extend((q, state) for q in outs)
                     nxt.append((inside, max(state, inside_state)))
                 parts = nxt
+        if keeps:
+            parts = [(p, HIDDEN if state == VISIBLE and _centre_inside(p, keeps) else state)
+                     for p, state in parts]
         kept = [(p, state == HIDDEN) for p, state in parts if state != DROPPED]
         if len(parts) > 1 or parts[0][1] != VISIBLE:
             pieces[f] = [(q, hid) for p, hid in kept for q in _polygons(p)]

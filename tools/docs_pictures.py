@@ -752,8 +752,73 @@ def scene_progressive(args, out, marks=(1.0, 0.2, 0.05)):
     print("docs_pictures: progressive.png")
 
 
+def _trapped_room():
+    """A 3 × 3 × 2.4 m room with a luminaire box flush with its ceiling (its bottom the
+    emitting panel, its back lighting the closed box) and a panel hung 1 mm in front of a wall:
+    both light what they are pressed against as well as the room."""
+    from radiosity_baker.core.demo_scenes import grid_quad, room_walls
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    demo.black_world(scene)
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    wall = demo.new_material("Wall", (0.6, 0.6, 0.6))
+    lamp = demo.new_material("Lamp", (0.0, 0.0, 0.0), emission=(1.0, 0.95, 0.85), strength=12.0)
+    housing = demo.new_material("Housing", (0.75, 0.75, 0.75))
+    for name, corners in room_walls((3.0, 3.0, 2.4)).items():
+        demo.mesh_object(name, *grid_quad(np.asarray(corners, float), 6, 6), wall)
+    x0, x1, y0, y1, z0, z1 = 1.1, 1.9, 1.1, 1.9, 2.34, 2.4
+    verts = [(x0, y0, z0), (x1, y0, z0), (x1, y1, z0), (x0, y1, z0),
+             (x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1)]
+    faces = [(0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)]
+    box = demo.mesh_object("Luminaire", np.array(verts), np.array(faces), housing)
+    box.data.materials.append(lamp)
+    box.data.polygons[0].material_index = 1
+    x = 3.0 - 0.001
+    demo.mesh_object("Panel", np.array([(x, 1.0, 0.9), (x, 1.0, 1.6), (x, 2.0, 1.6), (x, 2.0, 0.9)]),
+                     np.array([[0, 1, 2, 3]]), lamp)
+    add_camera(scene, location=(0.25, 0.3, 1.5), target=(2.6, 1.9, 1.3), lens=16.0)
+    return scene
+
+
+def scene_trapped(args, out):
+    """trapped_light.png: the trapped-light room baked (colour attributes, shown by the display
+    hookup) beside Cycles' own path-traced render of the same file, at one exposure."""
+    scene = _trapped_room()
+    bake(scene, "trapped light")
+    walls = [o for o in scene.objects if o.type == "MESH" and o.name not in ("Panel", "Luminaire")]
+    auto_exposure(scene, baked_luminance(walls))
+    ours = os.path.join(out, "_trapped_ours.png")
+    render(scene, ours, args)
+    radiosity_baker.clear(scene)             # the user's own materials again: Cycles' render
+    theirs = os.path.join(out, "_trapped_cycles.png")
+    t = time.perf_counter()
+    c = scene.cycles
+    c.samples, c.max_bounces, c.diffuse_bounces, c.use_denoising = 4 * args.samples, 16, 16, True
+    scene.render.filepath = theirs
+    bpy.ops.render.render(write_still=True, scene=scene.name)
+    print(f"docs_pictures: Cycles render {time.perf_counter() - t:.1f} s ({c.samples} samples, "
+          "16 bounces, denoised)")
+    images = [Image.open(p).convert("RGB") for p in (ours, theirs)]
+    w, h = images[0].size
+    pad, text_h = 8, 28
+    sheet = Image.new("RGB", (2 * (w + pad) + pad, h + text_h + 2 * pad), (40, 40, 40))
+    draw = ImageDraw.Draw(sheet)
+    font = _font(13)
+    for k, (img, label) in enumerate(zip(images, ("Radiosity Baker (colour attributes)",
+                                                  "Cycles render"))):
+        x = pad + k * (w + pad)
+        sheet.paste(img, (x, pad))
+        draw.text((x + 4, pad + h + 6), label, fill=(230, 230, 230), font=font)
+    sheet.save(os.path.join(out, "trapped_light.png"))
+    for p in (ours, theirs):
+        os.remove(p)
+    print("docs_pictures: trapped_light.png")
+
+
 SCENES = {"shadow": scene_shadow_room, "lightmap": scene_lightmap_room,
-          "bright": scene_bright_room, "progressive": scene_progressive}
+          "bright": scene_bright_room, "progressive": scene_progressive,
+          "trapped": scene_trapped}
 
 
 def main(argv=None):
