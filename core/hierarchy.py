@@ -348,6 +348,15 @@ class Hierarchy:
         order = np.argsort(keys)
         return order, keys[order]
 
+    def locate_points(self, face, points):
+        """:meth:`locate` for world ``points`` (k, 3) on ``face`` (k,); element −1 where the
+        face is −1 (an input face cut away whole, see :mod:`core.imprint`)."""
+        face = np.asarray(face, np.int64)
+        ok = face >= 0
+        f = np.where(ok, face, 0)
+        elem, weights = self.locate(f, self.grid.world_to_lattice(f, points))
+        return np.where(ok, elem, -1), weights
+
     def locate(self, face, lattice):
         """Side-0 leaf holding each float lattice point, and its corner weights.
 

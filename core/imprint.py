@@ -84,10 +84,11 @@ class Imprinted:
 
     def piece_at(self, face, points, h):
         """(k,) int64: the piece of input ``face`` (k,) holding each world point (k, 3); the
-        face's first piece where none does (a point off the face)."""
+        face's first piece where none does (a point off the face), −1 for a face with no piece
+        left (it lay wholly against a smaller object's face, which took its place)."""
         face = np.asarray(face, np.int64)
-        out = self.start[face].copy()
         count = self.start[face + 1] - self.start[face]
+        out = np.where(count > 0, self.start[face], -1)
         todo = np.flatnonzero(count > 1)
         for rank in range(int(count.max(initial=1))):
             if not len(todo):
@@ -111,7 +112,8 @@ def identity(scene: Scene) -> Imprinted:
 
 def imprint(scene: Scene, element_size: float, tol=TOLERANCES, threads=0) -> Imprinted:
     """Cut every face along the outlines of the parallel faces pressed against it (see module)."""
-    pairs = _pressed_pairs(scene.geometry, scene.diagonal, element_size, tol, threads)
+    emits = scene.materials.emission[scene.geometry.face_material].max(axis=1) > 0
+    pairs = _pressed_pairs(scene.geometry, scene.diagonal, element_size, tol, threads, emits)
     if not len(pairs):
         return identity(scene)
     return _cut(scene, pairs, element_size, tol)
@@ -140,7 +142,7 @@ class Pressed:
         return len(self.a)
 
 
-def _pressed_pairs(geo, diagonal, element_size, tol, threads):
+def _pressed_pairs(geo, diagonal, element_size, tol, threads, emits):
     """The :class:`Pressed` pairs, found by short rays along the normal from points of each
     face."""
     F = geo.n_faces
@@ -210,15 +212,17 @@ def _pressed_pairs(geo, diagonal, element_size, tol, threads):
         for caster, _ in casters.values():
             caster.close()
     a, b, coplanar, gap = (np.concatenate(x) for x in zip(*found))
-    return _keep_pressed(a, b, coplanar, gap, normal, size, element_size)
+    return _keep_pressed(a, b, coplanar, gap, normal, size, element_size, emits)
 
 
-def _keep_pressed(a, b, coplanar, gap, normal, size, element_size):
+def _keep_pressed(a, b, coplanar, gap, normal, size, element_size, emits):
     """The probe hits (probing face, face hit, coplanar, gap) that satisfy the gap rule, as
-    unique unordered (A, B, coplanar) rows."""
+    unique unordered (A, B, coplanar) rows. A gap counts only with an emitter on one side:
+    light is trapped where a lamp's back shines; a dark slot (the ceiling over a housing 1 cm
+    under it) takes the room's light at its rims, which subdivision there already follows."""
     parallel = np.abs(np.einsum("ij,ij->i", normal[a], normal[b])) >= PARALLEL
     limit = np.minimum(element_size, GAP_RATIO * np.minimum(size[a], size[b]))
-    keep = (a != b) & parallel & (coplanar | (gap <= limit))
+    keep = (a != b) & parallel & (coplanar | ((gap <= limit) & (emits[a] | emits[b])))
     lo, hi = np.minimum(a, b)[keep], np.maximum(a, b)[keep]
     cop = coplanar[keep]
     if not len(lo):
@@ -498,8 +502,7 @@ def _cut(scene, pairs, element_size, tol):
                 continue
             if not cop and not free[g].any():
                 continue              # a ceiling tile's edges over a housing are no rim
-            # Rings only past an emitter's rim: what spills from a dark gap (the ceiling over a
-            # housing 1 cm under it) is the room's own light, which its corners already see.
+            # Rings past an emitter's rim (a gap has one on a side, see _keep_pressed).
             glow = gap if emits[g] and not cop else 0.0
             inside_state = DROPPED if cop else VISIBLE
             for ring in _outlines(outline, free[g, :nv[g]], glow, element_size):

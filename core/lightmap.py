@@ -430,7 +430,7 @@ def _indirect_at(result, face, points, normals, values, lit, caster, offset):
     h = result.hierarchy
     side = result.shown_side(face)
     hface, _ = result.hierarchy_face(face, points)
-    elem, w = h.locate(hface, h.grid.world_to_lattice(hface, points))
+    elem, w = h.locate_points(hface, points)
     corner = h.element_vertices[np.maximum(elem, 0) + side * (h.n_elements // 2)]   # (n, 4)
     reached = result.solution.gathered[corner]
     live = w * reached

@@ -158,9 +158,8 @@ class BakeResult:
             return np.zeros(len(face), bool)
         points = np.asarray(points, np.float64)
         piece, _ = self.hierarchy_face(face, points)
-        h = self.hierarchy
-        elem, _ = h.locate(piece, h.grid.world_to_lattice(piece, points))
-        return (elem < 0) | self.imprint.hidden[piece]
+        elem, _ = self.hierarchy.locate_points(piece, points)
+        return (elem < 0) | self.imprint.hidden[np.maximum(piece, 0)]
 
     def radiance_at(self, face, points):
         """Exitant radiance (k, 3) of the shown side at world ``points`` (k, 3) lying on faces
@@ -182,7 +181,7 @@ class BakeResult:
         side = self.face_side[face].astype(np.int64)
         face, flip = self.hierarchy_face(face, points)
         side = side ^ flip.astype(np.int64)
-        elem, wts = h.locate(face, h.grid.world_to_lattice(face, np.asarray(points, np.float64)))
+        elem, wts = h.locate_points(face, np.asarray(points, np.float64))
         e = np.maximum(elem, 0) + side * (h.n_elements // 2)
         corner = h.element_vertices[e]
         if reached is not None:

@@ -958,7 +958,7 @@ def write_refined_copies(export, result, attribute_name, context):
         for f in faces:
             pieces, fl = result.hierarchy_faces(f)
             ids = np.concatenate([np.arange(h.face_elements[g], h.face_elements[g + 1])
-                                  for g in pieces])
+                                  for g in pieces] + [np.zeros(0, np.int64)])
             elems.append(ids + (E0 if bool(result.face_side[f]) != fl else 0))
             elem_face.append(np.full(len(ids), f))
         elems = np.concatenate(elems)
