@@ -782,14 +782,19 @@ def _trapped_room():
 
 
 def scene_trapped(args, out):
-    """trapped_light.png: the trapped-light room baked (colour attributes, shown by the display
-    hookup) beside Cycles' own path-traced render of the same file, at one exposure."""
+    """trapped_light.png: the trapped-light room baked to colour attributes and to lightmaps
+    (shown by the display hookup) beside Cycles' own path-traced render of the same file, at
+    one exposure."""
     scene = _trapped_room()
     bake(scene, "trapped light")
     walls = [o for o in scene.objects if o.type == "MESH" and o.name not in ("Panel", "Luminaire")]
     auto_exposure(scene, baked_luminance(walls))
     ours = os.path.join(out, "_trapped_ours.png")
     render(scene, ours, args)
+    radiosity_baker.clear(scene)
+    bake(scene, "trapped light (lightmaps)", output="LIGHTMAP")
+    lightmap = os.path.join(out, "_trapped_lightmap.png")
+    render(scene, lightmap, args)
     radiosity_baker.clear(scene)             # the user's own materials again: Cycles' render
     theirs = os.path.join(out, "_trapped_cycles.png")
     t = time.perf_counter()
@@ -799,19 +804,20 @@ def scene_trapped(args, out):
     bpy.ops.render.render(write_still=True, scene=scene.name)
     print(f"docs_pictures: Cycles render {time.perf_counter() - t:.1f} s ({c.samples} samples, "
           "16 bounces, denoised)")
-    images = [Image.open(p).convert("RGB") for p in (ours, theirs)]
+    images = [Image.open(p).convert("RGB") for p in (ours, lightmap, theirs)]
     w, h = images[0].size
     pad, text_h = 8, 28
-    sheet = Image.new("RGB", (2 * (w + pad) + pad, h + text_h + 2 * pad), (40, 40, 40))
+    sheet = Image.new("RGB", (3 * (w + pad) + pad, h + text_h + 2 * pad), (40, 40, 40))
     draw = ImageDraw.Draw(sheet)
     font = _font(13)
-    for k, (img, label) in enumerate(zip(images, ("Radiosity Baker (colour attributes)",
+    for k, (img, label) in enumerate(zip(images, ("Radiosity Baker: colour attributes",
+                                                  "Radiosity Baker: lightmaps",
                                                   "Cycles render"))):
         x = pad + k * (w + pad)
         sheet.paste(img, (x, pad))
         draw.text((x + 4, pad + h + 6), label, fill=(230, 230, 230), font=font)
     sheet.save(os.path.join(out, "trapped_light.png"))
-    for p in (ours, theirs):
+    for p in (ours, lightmap, theirs):
         os.remove(p)
     print("docs_pictures: trapped_light.png")
 
