@@ -8,11 +8,14 @@ and sends it into the room (a flush ceiling box: the whole room 13 % too bright)
 element only narrows the straddling strip. Cutting the face along the lamp's outline removes it:
 no element then lies on both sides of the outline, and visibility alone decides what leaves.
 
-Face ``B`` is cut into face ``A`` (and ``A`` into ``B``) when they are parallel, overlap seen along
-the normal, and lie closer than both an element and :data:`GAP_RATIO` × the smaller face: a box's
-top flush with the ceiling (gap 0, facing away from each other), a panel a millimetre or a
-centimetre in front of a wall, a rug on a floor. The pieces of a face are convex quads and
-triangles; every piece remembers its face so results go back onto the input mesh.
+Two parallel faces that overlap seen along the normal are cut into each other when they are
+coplanar facing away from each other (a box's top flush with the ceiling, a rug on a floor: the
+overlap then stays in the smaller object's face alone), or when one of them emits and they lie
+closer than both an element and :data:`GAP_RATIO` × the smaller face (a panel a millimetre or a
+centimetre in front of a wall: rings past the panel's rim hold the light that spills from the
+gap). The pieces of a face are convex quads and triangles; every piece remembers its face, so
+results go back onto the input mesh (:class:`Imprinted`). How and why, with figures:
+docs/engine.md, "Trapped light".
 """
 from dataclasses import dataclass, replace
 
