@@ -195,9 +195,11 @@ def test_light_under_a_translucent_pyramid_stays_under_it(fresh_blend):
     the pyramid +3.9 % (its square's rim glow spread over 16 cm floor elements).
 
     Held to 3 % per surface and 2 % for the walls' mean, not 2 % per surface: what is left is
-    not trapped light but the translucent faces' discretisation — with the square 20 cm up,
-    where nothing is cut, the walls read 0.7–2 % under Cycles; at half the element size 0.8–1.6 %
-    — and ray gathering's noise between the four walls, which are alike (1.6 % apart)."""
+    not trapped light but the room's discretisation in light that comes through the pyramid —
+    with the square 20 cm up, where nothing is cut, the walls read 0.7–2 % under Cycles before
+    the translucent bubbles; with 8 cm elements instead of 16 (the pyramid's own are 6 cm)
+    0.8–1.6 % — and ray gathering's noise between the four walls, which are alike (1.6 %
+    apart)."""
     objects = _pyramid_lamp(0.001)
     ref_a, ref_b = _reference(objects, PYRAMID_SAMPLES)
     import radiosity_baker
