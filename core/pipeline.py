@@ -394,8 +394,12 @@ class BakeCache:
     re-solves with it — new colours and light strengths, the same visibility. Holds native
     memory and threads: :meth:`close` it (a newer cache replaces it)."""
 
-    def __init__(self, key, hierarchy, caster, rows, unit_direct, element_size, patch_size):
+    def __init__(self, key, hierarchy, caster, rows, unit_direct, element_size, patch_size,
+                 imprinted):
         self.key = key
+        #: The faces' cut (:mod:`core.imprint`) the hierarchy was built on. Kept, not redone: it
+        #: depends on which faces emit, which a relight may change.
+        self.imprinted = imprinted
         self.hierarchy = hierarchy
         self.caster = caster
         self.rows = rows
@@ -674,8 +678,12 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     warnings += _small_next_to_the_offset(scene, tol)
     element_size, patch_size = auto_sizes(scene, settings)
     # Faces pressed against each other (a lamp on a wall, a housing on the ceiling) are cut along
-    # each other's outlines, so the light trapped between them stays there (core.imprint).
-    imp = imprint(scene, element_size, tol, settings.threads)
+    # each other's outlines, so the light trapped between them stays there (core.imprint); a
+    # relight keeps the cut its hierarchy was built on, with this scene's materials and lights.
+    if relight:
+        imp = replace(cache.imprinted, scene=replace(scene, geometry=cache.imprinted.scene.geometry))
+    else:
+        imp = imprint(scene, element_size, tol, settings.threads)
     scene = imp.scene
     if relight:
         # A relight: the cached hierarchy with this scene's colours, the cached direct light
@@ -776,7 +784,7 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
                                                      environment=scene.environment),
                               0.05, 0.9), hh=h)
         if rows is not None:
-            new_cache = BakeCache(key, h, caster, rows, U, element_size, patch_size)
+            new_cache = BakeCache(key, h, caster, rows, U, element_size, patch_size, imp)
         seconds["form_factors"] = sol.seconds_form_factors
         seconds["solve"] = time.perf_counter() - t - sol.seconds_form_factors
 

@@ -2450,13 +2450,15 @@ def _excess(h, elements, centre, corners):
     pyramid was 2.5 % dark at 16 cm elements). 0 for the other elements."""
     ev = h.element_vertices[elements]
     w = _corner_weights(h)[elements]
+
+    def sent(albedo):                                                     # albedo (R, 3)
+        a = albedo[ev]                                                    # (k, 4, 3)
+        return np.einsum("kc,kcj->kj", w, a) * centre - np.einsum("kc,kcj->kj", w, a * corners)
+
     beta = np.zeros((h.n_elements, 3))
-    for albedo, target in ((h.receiver_rho, elements), (h.receiver_tau, _twin_elements(h, elements))):
-        a = albedo[ev]                                                        # (k, 4, 3)
-        if target is not elements and not a.any():
-            continue
-        beta[target] += (np.einsum("kc,kcj->kj", w, a) * centre
-                         - np.einsum("kc,kcj->kj", w, a * corners))
+    beta[elements] = sent(h.receiver_rho)
+    if h.receiver_tau[ev].any():
+        beta[_twin_elements(h, elements)] += sent(h.receiver_tau)
     return beta
 
 

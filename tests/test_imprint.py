@@ -99,3 +99,30 @@ def test_a_flush_housing_bakes_within_the_invariants():
         r = bake_scene(scene, BakeSettings(solver=solver, strict=True))
         assert r.imprint is not None and np.isfinite(r.corner_radiance).all()
         assert r.corner_radiance.shape[0] == scene.geometry.n_faces
+
+
+def test_a_relight_that_turns_a_pressed_on_lamp_off_and_on_keeps_the_cut():
+    """Which faces emit decides which gaps are cut, and a relight may change it: the relight
+    keeps the cut its hierarchy was built on (it raised IndexError when the cut was redone)."""
+    from radiosity_baker.core.pipeline import bake_steps
+    from radiosity_baker.core.steps import drive
+    ceiling_lamp = MeshSpec("Lamp2", np.array([(0.5, 0.5, 1.2), (1.0, 0.5, 1.2), (1.0, 1.0, 1.2),
+                                               (0.5, 1.0, 1.2)]), np.array([[0, 1, 2, 3]]), "Lamp2")
+
+    def scene(panel_radiance):
+        mats = dict(MATERIALS, Lamp=((0.0,) * 3, (panel_radiance,) * 3),
+                    Lamp2=((0.0,) * 3, (5.0,) * 3))
+        walls = ds.room_walls(ROOM)
+        specs = [MeshSpec(n, *ds.grid_quad(np.asarray(c, float), 4, 4), "Wall")
+                 for n, c in walls.items()]
+        return ds.to_scene(specs + [_panel(0.001), ceiling_lamp], mats)
+
+    first = drive(bake_steps(scene(20.0), BakeSettings(), keep_cache=True))
+    off = drive(bake_steps(scene(0.0), BakeSettings(), cache=first.cache, keep_cache=True))
+    on = drive(bake_steps(scene(20.0), BakeSettings(), cache=off.cache, keep_cache=True))
+    assert off.report.relit and on.report.relit
+    assert off.corner_radiance.sum() < first.corner_radiance.sum()
+    assert np.allclose(on.corner_radiance, first.corner_radiance, rtol=1e-6, atol=1e-9)
+    for r in (first, off, on):
+        if r.cache is not None:
+            r.cache.close()
