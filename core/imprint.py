@@ -97,7 +97,7 @@ class Imprinted:
             if not len(todo):
                 break
             piece = self.start[face[todo]] + rank
-            elem, _ = h.locate(piece, h.grid.world_to_lattice(piece, points[todo]))
+            elem, _ = h.locate_points(piece, points[todo])
             found = elem >= 0
             out[todo[found]] = piece[found]
             todo = todo[~found & (rank + 1 < count[todo])]
@@ -529,10 +529,10 @@ def _cut(scene, pairs, element_size, tol):
             pieces[f] = [(q, hid) for p, hid in kept for q in _polygons(p)]
     if not pieces:
         return identity(scene)
-    return _assemble(scene, pieces, nv)
+    return _assemble(scene, pieces)
 
 
-def _assemble(scene, pieces, nv):
+def _assemble(scene, pieces):
     """The pieces as a new Geometry, with the maps back to the input faces."""
     geo = scene.geometry
     F = geo.n_faces
