@@ -288,6 +288,44 @@ def _active_output(tree):
     return outs[0] if outs else None
 
 
+def _user_output(material):
+    """The material output Cycles renders the user's own shading with: the active one, but
+    behind a bake's display hookup (an active ``RB_Output``) the output it replaced — a baked
+    file baked again must see the user's materials, not their last bake shown as emission."""
+    tree = material.node_tree
+    out = _active_output(tree)
+    if out is None or not out.name.startswith(NODE_PREFIX):
+        return out
+    previous = tree.nodes.get(dict(material.get(TAG, {})).get("previous_output", ""))
+    if previous is not None and not previous.name.startswith(NODE_PREFIX):
+        return previous
+    others = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"
+              and not n.name.startswith(NODE_PREFIX) and n.target in ("ALL", "CYCLES")]
+    return others[0] if others else None
+
+
+def _is_display_material(material):
+    """A material a bake created only to show its result (nothing of the user's)."""
+    return material is not None and bool(dict(material.get(TAG, {})).get("created"))
+
+
+def user_materials(blender_object, evaluated):
+    """The materials of ``blender_object``'s slots as the user set them: a lightmap hookup's
+    object-level display copies give way to the materials they replaced, and a display
+    material a bake added to a material-less object counts as no material."""
+    slots = [s.material for s in evaluated.material_slots]
+    saved = dict(blender_object.get(TAG, {})).get("lightmap_slots")
+    if saved is not None and len(saved) == len(slots):
+        data = list(blender_object.data.materials) if blender_object.data is not None else []
+        for i, rec in enumerate(saved):
+            if rec["link"] == "OBJECT":
+                slots[i] = bpy.data.materials.get(rec["object_material"]) \
+                    if rec["object_material"] else None
+            else:
+                slots[i] = data[i] if i < len(data) else None
+    return [None if _is_display_material(m) else m for m in slots]
+
+
 def read_material(material, with_texture=False):
     """Reflectance, emitted radiance and diffuse transmittance of a Blender material.
 
@@ -315,7 +353,7 @@ def _read_material(material):
     tree = material.node_tree
     if tree is None:  # Blender 4.2 with use_nodes off: Cycles shows the viewport colour
         return fallback, zero, zero, None, None
-    out = _active_output(tree)
+    out = _user_output(material)
     if out is None or not out.inputs["Surface"].is_linked:
         return zero, zero, zero, None, None   # no surface: black in Cycles
     notes = []
@@ -723,7 +761,7 @@ def export_scene(context, selected_only=False):
                 continue
             try:
                 local = _mesh_local(mesh)
-                slots = [s.material for s in obj.material_slots]
+                slots = user_materials(original, obj)
                 rows = np.array([material_row(s) for s in slots] or [material_row(None)], np.int32)
                 f_mat = rows[np.clip(local[3], 0, len(rows) - 1)]
                 uvs = face_uvs(mesh, name, rows, f_mat, local[2])
