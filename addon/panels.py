@@ -31,6 +31,9 @@ def _draw_main(layout, context):
         col.prop(props, "lightmap_density")
     col.prop(props, "material_hookup")
     col.prop(props, "selected_only")
+    # Users hide a ceiling to look into a room; the bake must not open the room because of it.
+    layout.label(text="Bakes what renders (camera icon), hidden in the viewport or not",
+                 icon="RESTRICT_RENDER_OFF")
     col = layout.column(heading="While Baking")
     col.prop(props, "live_preview")
     col.prop(props, "keep_partial")

@@ -6,6 +6,7 @@ Reading: evaluated meshes (modifiers, instances, world transforms) through the d
 tagged so that :func:`clear` removes exactly what a bake added and restores what it changed.
 """
 import math
+from contextlib import contextmanager
 
 import bpy
 import numpy as np
@@ -390,11 +391,68 @@ def _read_material(material):
 # Meshes and lights
 # --------------------------------------------------------------------------------------------
 
-def _visible(blender_object, view_layer):
+def _rendered_objects(view_layer):
+    """Pointers of the objects Cycles renders in ``view_layer``: in a collection that is not
+    excluded from it nor disabled in renders (camera icon), and not disabled in renders
+    themselves. Hidden in the viewport or not — a ceiling hidden to look into a room still
+    closes it in the render, so it closes it in the bake."""
+    out = set()
+
+    def walk(layer_collection):
+        if layer_collection.exclude or layer_collection.collection.hide_render:
+            return
+        out.update(o.as_pointer() for o in layer_collection.collection.objects
+                   if not o.hide_render)
+        for child in layer_collection.children:
+            walk(child)
+
+    walk(view_layer.layer_collection)
+    return out
+
+
+@contextmanager
+def _shown_in_viewport(scene, view_layer):
+    """Objects and collections hidden in the viewport (eye or monitor icon) but rendered are
+    shown while the block runs, so that the depsgraph evaluates them (it leaves hidden objects
+    out), and hidden again after it, exactly as they were. Yields how many were hidden."""
+    hidden_eye = [o for o in scene.objects if not o.hide_render and o.hide_get(view_layer=view_layer)]
+    hidden_obj = [o for o in scene.objects if not o.hide_render and o.hide_viewport]
+    hidden_col = [c for c in scene.collection.children_recursive
+                  if c.hide_viewport and not c.hide_render]
+    layers = []
+
+    def walk(lc):
+        for child in lc.children:
+            if not child.exclude and not child.collection.hide_render:
+                if child.hide_viewport:
+                    layers.append(child)
+                walk(child)
+
+    walk(view_layer.layer_collection)
+    rendered = _rendered_objects(view_layer)
+    n_hidden = sum(1 for o in scene.objects
+                   if o.as_pointer() in rendered and not o.visible_get(view_layer=view_layer))
+    selected = {o.as_pointer() for o in hidden_eye if o.select_get(view_layer=view_layer)}
     try:
-        return blender_object.visible_get(view_layer=view_layer)
-    except TypeError:  # pragma: no cover - older signature
-        return blender_object.visible_get()
+        for c in hidden_col:
+            c.hide_viewport = False
+        for lc in layers:
+            lc.hide_viewport = False
+        for o in hidden_obj:
+            o.hide_viewport = False
+        for o in hidden_eye:
+            o.hide_set(False, view_layer=view_layer)
+        yield n_hidden
+    finally:
+        for o in hidden_eye:
+            o.hide_set(True, view_layer=view_layer)
+            o.select_set(o.as_pointer() in selected, view_layer=view_layer)
+        for o in hidden_obj:
+            o.hide_viewport = True
+        for lc in layers:
+            lc.hide_viewport = True
+        for c in hidden_col:
+            c.hide_viewport = True
 
 
 def _mesh_arrays(mesh, matrix):
@@ -679,14 +737,24 @@ class Export:
 def export_scene(context, selected_only=False):
     """Read the evaluated scene into core arrays.
 
-    Every visible, render-enabled geometry object is evaluated through the depsgraph (modifiers,
-    instanced collections, world transforms) and takes part in the lighting; lights likewise.
+    Every rendered geometry object (:func:`_rendered_objects`), hidden in the viewport or not,
+    is evaluated through the depsgraph (modifiers, instanced collections, world transforms) and
+    takes part in the lighting; lights likewise.
     With ``selected_only`` only the selected objects receive results (the targets).
     """
+    with _shown_in_viewport(context.scene, context.view_layer) as n_hidden:
+        return _export_scene(context, selected_only, n_hidden)
+
+
+def _export_scene(context, selected_only, n_hidden):
     scene = context.scene
     view_layer = context.view_layer
     depsgraph = context.evaluated_depsgraph_get()  # a bpy.types.Context or api._Context
+    rendered = _rendered_objects(view_layer)
     warnings = []
+    if n_hidden:
+        warnings.append(f"{n_hidden} object(s) hidden in the viewport were baked, as they "
+                        "render: the bake follows render visibility (the camera icon)")
     mat_index = {}
     mat_rows = []
     problems = {}
@@ -735,11 +803,7 @@ def export_scene(context, selected_only=False):
         obj = inst.object
         original = (inst.instance_object.original if inst.is_instance else obj.original)
         owner = inst.parent.original if inst.is_instance and inst.parent else original
-        if original.hide_render or owner.hide_render:
-            continue
-        if not inst.is_instance and not _visible(original, view_layer):
-            continue
-        if inst.is_instance and not _visible(owner, view_layer):
+        if original.hide_render or owner.as_pointer() not in rendered:
             continue
         if obj.type == "LIGHT":
             light_recs.append(_light_record(original, inst.matrix_world, warnings))

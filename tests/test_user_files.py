@@ -67,3 +67,93 @@ def test_a_lightmap_baked_room_baked_again_gives_the_same_lightmaps(fresh_blend,
     ratio = luminance(again)[lit].mean() / luminance(first)[lit].mean()
     assert abs(ratio - 1) < 0.005, ratio
     assert np.abs(luminance(again) - luminance(first)).max() <= 0.005 * luminance(first).max()
+
+
+# --------------------------------------------------------------------------------------------
+# 2. Objects hidden in the viewport
+# --------------------------------------------------------------------------------------------
+
+def _lit_room():
+    """A closed room under a uniform sky, lit by a point lamp: without the ceiling the lamp's
+    light leaves and the sky's comes in — the floor far from its closed-room light."""
+    import scenes
+    objects = scenes.room(resolution=4)
+    scenes.add_light("POINT", (1.0, 1.0, 1.2), energy=200.0)
+    demo.uniform_world(bpy.context.scene, strength=1.0)
+    return objects
+
+
+def _hide_ceiling(how):
+    ceiling = bpy.data.objects["Ceiling"]
+    layer = bpy.context.view_layer
+    if how == "eye":
+        ceiling.hide_set(True)
+    elif how == "disable_in_viewports":
+        ceiling.hide_viewport = True
+    elif how in ("collection_monitor", "collection_eye"):
+        coll = bpy.data.collections.new("Hidden ceiling")
+        bpy.context.scene.collection.children.link(coll)
+        coll.objects.link(ceiling)
+        bpy.context.scene.collection.objects.unlink(ceiling)
+        if how == "collection_monitor":
+            coll.hide_viewport = True
+        else:
+            layer.layer_collection.children[coll.name].hide_viewport = True
+    return ceiling
+
+
+def _visibility_state(obj):
+    layer = bpy.context.view_layer
+    colls = [(c.name, c.hide_viewport, c.hide_render) for c in bpy.data.collections]
+    layers = [(lc.name, lc.hide_viewport, lc.exclude) for lc in layer.layer_collection.children]
+    return (obj.hide_get(), obj.hide_viewport, obj.hide_render, obj.select_get(), colls, layers)
+
+
+@pytest.mark.parametrize("how", ["eye", "disable_in_viewports", "collection_monitor",
+                                 "collection_eye"])
+def test_a_ceiling_hidden_in_the_viewport_still_closes_the_room(fresh_blend, tmp_path, how):
+    """Hiding the ceiling to look into a room must not open the room to the sky: Cycles
+    renders hidden objects, so the bake keeps them (before: the floor 3.6× brighter), says so,
+    writes the hidden ceiling's light too, and leaves every visibility flag as it was."""
+    objects = _lit_room()
+    names = [o.name for o in objects]
+    radiosity_baker.bake()
+    shown = _radiance(names)
+    radiosity_baker.clear()
+    ceiling = _hide_ceiling(how)
+    _reopen(tmp_path / "hidden.blend")
+    ceiling = bpy.data.objects["Ceiling"]
+    before = _visibility_state(ceiling)
+    report = radiosity_baker.bake()
+    assert _visibility_state(ceiling) == before
+    assert any("hidden in the viewport" in w for w in report.warnings), report.warnings
+    hidden = _radiance(names)
+    for n in names:
+        ratio = luminance(hidden[n]).mean() / luminance(shown[n]).mean()
+        assert abs(ratio - 1) < 1e-3, (n, ratio)   # (moved to a collection: another order)
+
+
+def test_objects_disabled_in_renders_or_excluded_take_no_part(fresh_blend):
+    """What Cycles does not render does not bake: a ceiling disabled in renders (camera icon)
+    or in an excluded collection opens the room; no 'hidden' note for it."""
+    objects = _lit_room()
+    radiosity_baker.bake()
+    closed = luminance(_radiance(["Floor"])["Floor"]).mean()
+    radiosity_baker.clear()
+    ceiling = bpy.data.objects["Ceiling"]
+    ceiling.hide_render = True
+    report = radiosity_baker.bake()
+    open_sky = luminance(_radiance(["Floor"])["Floor"]).mean()
+    assert abs(open_sky / closed - 1) > 0.2
+    assert not any("hidden in the viewport" in w for w in report.warnings)
+    assert "Ceiling" not in report.objects
+    radiosity_baker.clear()
+    ceiling.hide_render = False
+    coll = bpy.data.collections.new("Excluded")
+    bpy.context.scene.collection.children.link(coll)
+    coll.objects.link(ceiling)
+    bpy.context.scene.collection.objects.unlink(ceiling)
+    bpy.context.view_layer.layer_collection.children["Excluded"].exclude = True
+    radiosity_baker.bake()
+    excluded = luminance(_radiance(["Floor"])["Floor"]).mean()
+    assert abs(excluded / open_sky - 1) < 1e-6
