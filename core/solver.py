@@ -1716,6 +1716,8 @@ class _Context:
         # shot that lands on surfaces (the rest escapes).
         self.rw = rows.receiver_weight
         self.albedo = h.receiver_rho + h.receiver_tau
+        #: (3,) the largest albedo per band: no mode of the iteration decays slower than it.
+        self.max_albedo = self.albedo.max(axis=0) if len(self.albedo) else np.zeros(3)
         lit = direct_irradiance.max(axis=1) > 0
         lit = lit | lit[self.twin] & (h.receiver_tau.max(axis=1) > 0)[self.twin]
         self.lit = lit
@@ -2827,10 +2829,12 @@ def _ray_gathering(ctx, settings):
         return _incident(bright_rows, corner, w, reachable, ev, R,
                          elements=bright_elements)[rep][cluster]
 
+    rest = _rest_share(incident, on_bright, bright_rows, bright_valid if bright_rows else None,
+                       w, reachable, ev, R, rep, cluster, elements=bright_elements
+                       if bright_rows else None)
     Lr = B.copy()
-
     def residual(Lr):
-        KL = incident(Lr - on_bright(Lr)) + from_bright(Lr)
+        KL = rest * incident(Lr - on_bright(Lr)) + from_bright(Lr)
         return KL, B + _scatter(h, KL, twin) - Lr
 
     KL, res = residual(Lr)
@@ -2854,10 +2858,21 @@ def _ray_gathering(ctx, settings):
             break
         # The extrapolated answer moved less than the goal in the last sweep: what is left is
         # the extrapolation's own error, and that is already below the goal.
+        # In a white room the answer is the emitted power × 1/(1 − ρ), a thousand times it at
+        # ρ = 0.999, and the extrapolation settles to a part in 10⁵ of the answer, never to a
+        # thousandth of the emitted power: so it may also stop once its change is a tenth of
+        # the goal relative to the answer (first to fire only where the albedo is high).
         if previous is not None:
             change = ctx.rw @ np.abs(final - previous)
-            if float(change @ LUMINANCE) <= goal:
-                unshot_abs, left = change, float(change @ LUMINANCE)
+            moved = float(change @ LUMINANCE)
+            if moved <= goal:
+                unshot_abs, left = change, moved
+                break
+            answer = float((ctx.rw @ np.abs(final - emission)) @ LUMINANCE)
+            if moved <= _WHITE_GOAL * goal / max(kept, 1e-300) * answer:
+                # Reported as the power whose series would move the answer as much.
+                scale = kept / max(answer, 1e-300)
+                unshot_abs, left = change * scale, moved * scale
                 break
         if sweeps >= max_sweeps or time.perf_counter() - t_start > settings.max_seconds:
             limited = True
@@ -2868,12 +2883,19 @@ def _ray_gathering(ctx, settings):
         _trim_heap()
         gathers |= _scatter(h, KL, twin).max(axis=1) > 0
         power, last = ctx.rw @ res, power
-        previous, final = final, _extrapolated(emission + Lr, res, last, power)
+        previous, final = final, _extrapolated(emission + Lr, res, last, power, ctx.max_albedo)
         frac = 0.5 + 0.5 * _progress_fraction(left, max(kept, 1e-300),
                                               settings.unshot_threshold * _SWEEP_GOAL)
         yield Step(frac, f"sweep {sweeps}, unshot {min(left / max(kept, 1e-300), 1.0):.2%}"
                    + _eta(t_start, frac), unshot_fraction=left / max(kept, 1e-300),
                    preview=lambda: np.maximum(emission + Lr + res, 0.0))
+    if final is not None and sweeps:
+        # The books of the extrapolated answer, not of the last sweep's (at ρ = 0.999 that
+        # had absorbed 2 % of the light and left the rest 'unshot'): one more pass.
+        KL, res = yield from in_background(residual, final - emission, fraction=0.5,
+                                           message="energy balance")
+        escaped = float((ctx.rw @ final - ctx.rw @ (inc_em + KL)) @ LUMINANCE)
+        Lr = final - emission - res
     KL_all = inc_em + KL
     absorbed = float((ctx.rw @ (KL_all * (1 - ctx.albedo))) @ LUMINANCE)
     L = emission + Lr
@@ -2918,6 +2940,32 @@ _BRIGHT = 4.0
 _BRIGHT_PATCHES = 256
 
 
+#: The extrapolation may stop when its last change is this share of the goal, relative to the
+#: answer (see :func:`_ray_gathering`).
+_WHITE_GOAL = 0.1
+
+
+def _rest_share(incident, on_bright, bright_rows, bright_valid, w, reachable, ev, R, rep,
+                cluster, elements=None):
+    """(R, 1) the factor on what each receiver gathers through the table from everything but
+    the bright surfaces, so that it and the bright surfaces' analytic rows together see as much
+    as the receiver's rays do: (table − bright rows) / (table − table's bright part). Why: the
+    rows and the table's hits on a bright surface differ by the table's noise (up to 2 % of a
+    receiver's view in a room), and a white room's light is that sum to the thousandth power —
+    at ρ = 0.999 the iteration decayed by 0.99905 a sweep, faster than any albedo allows, and
+    never settled. 1 where there are no bright rows."""
+    if bright_rows is None:
+        return np.ones((R, 1))
+    one = np.ones((R, 3))
+    table = incident(one)[:, :1]
+    table_bright = incident(on_bright(one))[:, :1]
+    rows = _incident(bright_rows, one[ev] * bright_valid, w, reachable, ev, R,
+                     elements=elements)[rep][cluster][:, :1]
+    other = table - table_bright
+    return np.where(other > 0, np.clip(table - rows, 0.0, None) / np.where(other > 0, other, 1.0),
+                    1.0)
+
+
 def _bright_patches(h, light, w, factor=None, cap=_BRIGHT_PATCHES):
     """(n,) int64 non-emitting patches on the faces (one side each) whose mean ``light`` (R,)
     — the irradiance the geometry gives them — is at least ``factor`` × the area-weighted mean
@@ -2947,15 +2995,17 @@ def _bright_patches(h, light, w, factor=None, cap=_BRIGHT_PATCHES):
     return np.flatnonzero((p_rank >= 0) & (p_rank < taken)).astype(np.int64)
 
 
-def _extrapolated(L, res, last, power):
+def _extrapolated(L, res, last, power, max_albedo):
     """(R, 3) the radiance a Jacobi iteration tends to, from its current value ``L`` and
     residual ``res`` (R, 3): the residual settles into the slowest mode, which every sweep
     scales by λ (about the mean albedo), so the rest of the series is res · 1/(1 − λ), band by
     band, λ the ratio of the residual's power ``power`` (3,) to the sweep before's ``last``.
     Receiver by receiver where the residual lies — not spread evenly as an ambient term, which
-    misplaces it (Cornell box, 64 samples: 1.92 % → 1.54 % off Cycles at the default 1 %)."""
+    misplaces it (Cornell box, 64 samples: 1.92 % → 1.54 % off Cycles at the default 1 %).
+    λ is bounded by the scene's largest albedo (3,), not by a fixed 0.99: a white room of
+    ρ = 0.999 needs the full 1/(1 − λ) = 1000 (clipped at 0.99 it stopped at a tenth)."""
     lam = np.where(last > 0, power / np.where(last > 0, last, 1.0), 0.0)
-    return L + res / (1.0 - np.clip(lam, 0.0, 0.99))[None, :]
+    return L + res / (1.0 - np.clip(lam, 0.0, max_albedo))[None, :]
 
 
 def gather(h, radiance, receivers, direct_irradiance, caster, settings, ambient=None,
