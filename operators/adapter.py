@@ -901,9 +901,17 @@ def _name_taken(mesh, name):
     return name in mesh.attributes or name in mesh.uv_layers
 
 
+def _our_attributes(tag):
+    """Every attribute name bakes wrote to a mesh (files from before the list: the one)."""
+    tag = dict(tag or {})
+    names = list(tag.get("attributes", []))
+    if tag.get("attribute") and tag["attribute"] not in names:
+        names.append(tag["attribute"])
+    return names
+
+
 def _ours(mesh, name):
-    tag = mesh.get(TAG)
-    return tag is not None and tag.get("attribute") == name
+    return name in _our_attributes(mesh.get(TAG))
 
 
 def check_writable(export, attribute_name, refined_copy):
@@ -965,6 +973,7 @@ def write_attributes(export, result, attribute_name):
         attrs.active_color = attr
         attrs.render_color_index = [a.name for a in attrs].index(attr.name)
         tag["attribute"] = attribute_name
+        tag["attributes"] = list(dict.fromkeys(_our_attributes(tag) + [attribute_name]))
         mesh[TAG] = tag
         mesh.update()
         meshes_done[mesh.name] = obj.name
@@ -1138,6 +1147,9 @@ def hook_materials(objects, attribute_name):
                 mat.use_nodes = True
             tree = mat.node_tree
             if any(n.name.startswith(NODE_PREFIX) for n in tree.nodes):
+                shown = tree.nodes.get(NODE_PREFIX + "Attribute")
+                if shown is not None:      # hooked by an earlier bake: show this one's name
+                    shown.attribute_name = attribute_name
                 continue
             previous = _active_output(tree)
             attr = tree.nodes.new("ShaderNodeAttribute")
@@ -1159,6 +1171,15 @@ def hook_materials(objects, attribute_name):
             tag["previous_output"] = previous.name if previous else ""
             mat[TAG] = tag
     return sorted(done)
+
+
+def _pop_material(mesh, index):
+    """Remove a mesh's material slot, and the objects' slot with it: ``materials.pop`` leaves
+    every object using the mesh one empty slot too many (Blender 5), ``clear`` does not."""
+    if len(mesh.materials) == 1:
+        mesh.materials.clear()
+    else:
+        mesh.materials.pop(index=index)
 
 
 def clear(scene):
@@ -1185,10 +1206,10 @@ def clear(scene):
         if tag is None:
             continue
         tag = dict(tag)
-        name = tag.get("attribute")
         attrs = mesh.color_attributes
-        if name and name in attrs:
-            attrs.remove(attrs[name])
+        for name in _our_attributes(tag):   # every name a bake wrote, not only the last
+            if name in attrs:
+                attrs.remove(attrs[name])
         # By name, and to nothing where there was nothing: Blender 5 keeps a removed
         # attribute's name as the active one.
         prev = tag.get("previous_active", "")
@@ -1202,7 +1223,7 @@ def clear(scene):
             idx = [m.name if m else None for m in mesh.materials].index(added) \
                 if added in [m.name if m else None for m in mesh.materials] else -1
             if idx >= 0:
-                mesh.materials.pop(index=idx)
+                _pop_material(mesh, idx)
         del mesh[TAG]
         cleaned += 1
     for mat in list(bpy.data.materials):
@@ -1677,7 +1698,7 @@ def clear_lightmaps(scene):
         if lm.get("uv") and lm["uv"] in mesh.uv_layers:
             mesh.uv_layers.remove(mesh.uv_layers[lm["uv"]])
         if tag.pop("added_slot", False) and len(mesh.materials) and mesh.materials[-1] is None:
-            mesh.materials.pop(index=len(mesh.materials) - 1)
+            _pop_material(mesh, len(mesh.materials) - 1)
         if tag:
             mesh[TAG] = tag
         else:

@@ -157,3 +157,88 @@ def test_objects_disabled_in_renders_or_excluded_take_no_part(fresh_blend):
     radiosity_baker.bake()
     excluded = luminance(_radiance(["Floor"])["Floor"]).mean()
     assert abs(excluded / open_sky - 1) < 1e-6
+
+
+# --------------------------------------------------------------------------------------------
+# 3. White rooms
+# --------------------------------------------------------------------------------------------
+
+def _white_room(base):
+    """A closed 4 × 3 × 2.5 m room of one Principled material of base colour ``base``, a
+    point lamp under the ceiling — large enough that the default solver is ray gathering."""
+    import scenes
+    objects = scenes.room(size=(4.0, 3.0, 2.5), resolution=10)
+    mat = bpy.data.materials.new("White paint")      # a new material: a Principled BSDF
+    if mat.node_tree is None:                          # Blender 4.2
+        mat.use_nodes = True
+    bsdf = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
+    bsdf.inputs["Base Color"].default_value = (base, base, base, 1.0)
+    for o in objects:
+        o.material_slots[0].material = mat
+    scenes.add_light("POINT", (2.0, 1.5, 2.2), energy=100.0)
+    return objects
+
+
+@pytest.mark.parametrize("base", [1.0, 0.995, 0.95])
+def test_a_white_room_converges_with_default_settings(fresh_blend, base):
+    """A white room (base colour 1.0, clamped to 0.999): its light is the lamp's a thousand
+    times over. The default bake converges — no limit, the answer within 1 % of Gauss-Seidel's
+    and its energy books balanced (before: 88 % unshot at the sweep limit, walls at 0.21 of
+    Gauss-Seidel's)."""
+    objects = _white_room(base)
+    names = [o.name for o in objects]
+    report = radiosity_baker.bake()
+    assert report.solver == "RAY_GATHER"
+    assert not any("limit" in w for w in report.warnings), report.warnings
+    assert report.unshot_fraction <= 0.01
+    ours = {n: luminance(_radiance([n])[n]).mean() for n in names}
+    energy = report.energy
+    assert abs(energy["absorbed_w"] + energy["discretization_w"] - energy["emitted_w"]) \
+        <= 0.01 * energy["emitted_w"], energy
+    assert energy["discretization_w"] <= 0.03 * energy["emitted_w"], energy
+    radiosity_baker.clear()
+    reference = radiosity_baker.bake(solver="GAUSS_SEIDEL", matrix_budget_mb=4096)
+    assert reference.solver == "GAUSS_SEIDEL"
+    for n in names:
+        theirs = luminance(_radiance([n])[n]).mean()
+        assert abs(ours[n] / theirs - 1) < 0.01, (n, ours[n], theirs)
+
+
+# --------------------------------------------------------------------------------------------
+# 8. Clear
+# --------------------------------------------------------------------------------------------
+
+def _file_state():
+    """What a user would see changed: every mesh's attributes and material slots, every
+    material's nodes, the images and UV maps."""
+    meshes = {m.name: (sorted(a.name for a in m.attributes), [s.name if s else None
+                       for s in m.materials], sorted(u.name for u in m.uv_layers))
+              for m in bpy.data.meshes}
+    materials = {m.name: sorted(n.name for n in m.node_tree.nodes) if m.node_tree else None
+                 for m in bpy.data.materials}
+    objects = {o.name: [(s.link, s.material.name if s.material else None)
+                        for s in o.material_slots] for o in bpy.data.objects}
+    return meshes, materials, objects, sorted(i.name for i in bpy.data.images)
+
+
+def test_clear_removes_what_every_bake_made(fresh_blend):
+    """Bakes under two attribute names, with the display hookup, a lightmap on top, and an
+    object without any material: Clear puts the file back as it was (before: only the last
+    name went, and the next default bake refused — 'Radiosity' was not created by it)."""
+    import scenes
+    objects = scenes.room(resolution=2)
+    scenes.add_light("POINT", (1.0, 1.0, 1.2), energy=100.0)
+    bare = scenes.quad("Bare", [(0.5, 0.5, 0.3), (1.5, 0.5, 0.3), (1.5, 1.5, 0.3),
+                                (0.5, 1.5, 0.3)], None)
+    bare.data.materials.clear()
+    before = _file_state()
+    radiosity_baker.bake(material_hookup=True)
+    radiosity_baker.bake(attribute_name="Second", material_hookup=True)
+    mat = objects[0].material_slots[0].material
+    assert mat.node_tree.nodes["RB_Attribute"].attribute_name == "Second"
+    radiosity_baker.bake(output="LIGHTMAP", lightmap_density=4.0, material_hookup=True)
+    assert _file_state() != before
+    radiosity_baker.clear()
+    assert _file_state() == before
+    report = radiosity_baker.bake()            # the default name is free again
+    assert "Floor" in report.objects
