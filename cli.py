@@ -9,6 +9,8 @@ Examples::
 import argparse
 import dataclasses
 import json
+import logging
+import os
 import sys
 
 from .core.settings import BakeSettings
@@ -65,11 +67,33 @@ def _parser():
     return p
 
 
+def _error(message):
+    print(f"radiosity-bake: error: {message}", file=sys.stderr)
+    return 1
+
+
+def _put_back(path, previous):
+    """Undo the early save of a failed bake: the old file, or none."""
+    if previous is None:
+        if os.path.exists(path):
+            os.remove(path)
+        return
+    with open(path, "wb") as fh:
+        fh.write(previous)
+
+
 def main(argv=None):
     args = _parser().parse_args(argv)
     if not args.input and not args.demo:
         print("radiosity-bake: give a .blend file or --demo", file=sys.stderr)
         return 2
+    for path, what in ((args.output, "output"), (args.render, "render"),
+                       (args.report, "report")):
+        folder = os.path.dirname(os.path.abspath(path)) if path else None
+        if folder and not os.path.isdir(folder):
+            return _error(f"the {what} folder {folder} does not exist; nothing was baked")
+        if folder and not os.access(folder, os.W_OK):
+            return _error(f"the {what} folder {folder} is not writable; nothing was baked")
     import bpy  # Blender as a Python module
 
     import radiosity_baker
@@ -77,8 +101,15 @@ def main(argv=None):
     from radiosity_baker.operators import demo
     from radiosity_baker.operators.api import progress_lines
 
+    # The warnings are printed below, once: not again by the package's logger.
+    logger = logging.getLogger("radiosity_baker")
+    logger.addHandler(logging.NullHandler())
+    logger.propagate = False
+
     settings = {f.name: getattr(args, f.name) for f in dataclasses.fields(BakeSettings)
                 if getattr(args, f.name) is not None}
+    previous = None                  # the output file's bytes, while a pre-save replaced them
+    saved_early = False
     try:
         if args.demo:
             demo.DEMOS[args.demo]()
@@ -86,12 +117,19 @@ def main(argv=None):
             try:
                 bpy.ops.wm.open_mainfile(filepath=args.input)
             except RuntimeError as exc:
-                print(f"radiosity-bake: error: cannot open {args.input}: {exc}", file=sys.stderr)
-                return 1
+                return _error(f"cannot open {args.input}: {exc}")
+        if args.render and bpy.context.scene.camera is None:
+            return _error(f"--render needs a camera: scene '{bpy.context.scene.name}' has "
+                          "none (add one, or leave --render out); nothing was baked")
 
         if args.lightmap_save != "pack":
-            # OpenEXR lightmaps go to 'lightmaps/' beside the .blend written.
+            # OpenEXR lightmaps go to 'lightmaps/' beside the .blend written; put back what
+            # was there if the bake fails.
+            if os.path.exists(args.output):
+                with open(args.output, "rb") as fh:
+                    previous = fh.read()
             bpy.ops.wm.save_as_mainfile(filepath=str(args.output))
+            saved_early = True
 
         progress = progress_lines("radiosity: {fraction:6.1%} {message}", every=0.05)
 
@@ -103,9 +141,14 @@ def main(argv=None):
             lightmap_shared=args.lightmap_shared, lightmap_save=args.lightmap_save.upper().replace("-", "_"),
             material_hookup=args.material_hookup or bool(args.render),
             **(dict(preset=args.preset.upper()) if args.preset else {}), **settings)
-    except RadiosityError as exc:
-        print(f"radiosity-bake: error: {exc}", file=sys.stderr)
-        return 1
+    except (RadiosityError, MemoryError) as exc:
+        if saved_early:
+            _put_back(args.output, previous)
+        if isinstance(exc, MemoryError):
+            return _error("out of memory: the bake needs more than this machine has; raise "
+                          "--element-size (and --patch-size) and bake again; nothing was "
+                          "written")
+        return _error(str(exc))
     for w in report.warnings:
         print(f"radiosity-bake: warning: {w}", file=sys.stderr)
     print(f"radiosity-bake: {report.summary()}")

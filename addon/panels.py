@@ -50,7 +50,7 @@ def _draw_report(layout, props):
     box = layout.box()
     col = box.column(align=True)
     if rep.get("elements"):
-        col.label(text=f"Last bake: {rep['total_seconds']:.2f} s, {rep['elements'] // 2} "
+        col.label(text=f"Last bake: {rep['total_seconds']:.2f} s, {rep['elements']} "
                        "elements", icon="INFO")
         solver = rep.get("solver", "PROGRESSIVE")
         steps = (f"{rep['shots']} shots" if solver == "PROGRESSIVE"

@@ -9,6 +9,7 @@ import numpy as np
 from .hierarchy import Hierarchy, build_hierarchy, refine, with_materials
 from .imprint import Imprinted, imprint
 from .lights import direct_irradiance, light_irradiance
+from .memory import check_memory
 from .portals import with_openings
 from .raycast import RayCaster
 from .scene import POINT, SPOT, Scene, validate
@@ -59,9 +60,11 @@ class BakeReport:
     relit: bool = False
 
     def as_dict(self) -> dict:
-        """Plain data (for JSON, the UI and scripts)."""
+        """Plain data (for JSON, the UI and scripts). Patches, elements and receivers are
+        counted per side, as :meth:`summary` counts them (the fields count both sides)."""
         return {"seconds": dict(self.seconds), "total_seconds": self.total_seconds,
-                "patches": self.patches, "elements": self.elements, "receivers": self.receivers,
+                "patches": self.patches // 2, "elements": self.elements // 2,
+                "receivers": self.receivers // 2,
                 "shots": self.shots, "rays": self.rays, "rays_per_second": self.rays_per_second,
                 "unshot_fraction": self.unshot_fraction, "escaped_fraction": self.escaped_fraction,
                 "element_size": self.element_size, "patch_size": self.patch_size,
@@ -677,6 +680,8 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     warnings += more
     warnings += _small_next_to_the_offset(scene, tol)
     element_size, patch_size = auto_sizes(scene, settings)
+    if not relight:
+        check_memory(scene.geometry, element_size, settings.visibility_samples)
     # Faces pressed against each other (a lamp on a wall, a housing on the ceiling) are cut along
     # each other's outlines, so the light trapped between them stays there (core.imprint); a
     # relight keeps the cut its hierarchy was built on, with this scene's materials and lights.

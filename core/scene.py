@@ -347,6 +347,13 @@ def validate(scene: Scene, skip_degenerate: bool = False, tol: Tolerances = TOLE
             raise InvalidGeometryError(
                 f"Light(s) {', '.join(repr(b) for b in bad)} have a NaN or infinite location, "
                 "rotation, scale or power (check the object's transform); nothing was baked")
+        negative = (L.power < 0).any(axis=1)
+        if negative.any():
+            bad = [L.names[i] for i in np.flatnonzero(negative)]
+            raise InvalidGeometryError(
+                f"Light(s) {', '.join(repr(b) for b in bad)} have a negative power (Cycles "
+                "subtracts such light; a radiosity bake cannot): set their power ≥ 0; nothing "
+                "was baked")
 
     diag = scene.diagonal
     _, area = geo.face_normals_and_areas()

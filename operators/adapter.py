@@ -384,7 +384,9 @@ def _read_material(material):
         else:
             notes.append("reflectance ≥ 1 clamped to 0.999")
     problem = "; ".join(dict.fromkeys(notes)) or None
-    return rho, np.maximum(emission, 0.0), tau, problem, texture
+    # Emission keeps its sign: a negative strength is refused by the scene's validation,
+    # naming the material, not silently baked as none.
+    return rho, emission, tau, problem, texture
 
 
 # --------------------------------------------------------------------------------------------

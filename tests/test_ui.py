@@ -208,7 +208,7 @@ def test_report_box_shows_time_elements_and_error(fresh_blend, cornell_report):
         lines = [label.text for label in box.walk(Label)]
         text = "\n".join(lines)
         assert f"{rep['total_seconds']:.2f} s" in lines[0], text
-        assert f"{rep['elements'] // 2} elements" in text
+        assert f"{rep['elements']} elements" in text
         # (The default solver on the Cornell box: ray gathering, whose steps are sweeps.)
         assert rep["solver"] == "RAY_GATHER"
         assert f"{rep['iterations']} Ray-Gather sweeps" in text and "M rays" in text

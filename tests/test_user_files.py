@@ -242,3 +242,79 @@ def test_clear_removes_what_every_bake_made(fresh_blend):
     assert _file_state() == before
     report = radiosity_baker.bake()            # the default name is free again
     assert "Floor" in report.objects
+
+
+# --------------------------------------------------------------------------------------------
+# 9. The command line refuses before it bakes; 12. the smaller things
+# --------------------------------------------------------------------------------------------
+
+def _cli(*args):
+    import os
+    import subprocess
+    import sys
+    cli = os.path.join(os.path.dirname(sys.executable), "radiosity-bake")
+    return subprocess.run([cli, *map(str, args)], capture_output=True, text=True, timeout=600)
+
+
+def _one_error(run, text):
+    errors = [l for l in run.stderr.splitlines() if l.startswith("radiosity-bake: error:")]
+    assert run.returncode == 1, run.stderr[-2000:]
+    assert len(errors) == 1 and text in errors[0], run.stderr[-2000:]
+    assert "Traceback" not in run.stderr
+
+
+def test_cli_refuses_clearly_before_baking(fresh_blend, tmp_path):
+    """A missing output folder, --render without a camera, an element size that needs terabytes
+    (before: a MemoryError traceback), the same as an EXR lightmap bake (before: the output
+    .blend written anyway): one error line each, exit 1, nothing written."""
+    import scenes
+    scenes.room(resolution=2)
+    scenes.add_light("POINT", (1.0, 1.0, 1.2), energy=100.0)
+    src = tmp_path / "room.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+    out = tmp_path / "baked.blend"
+    _one_error(_cli(src, "-o", tmp_path / "no such folder" / "baked.blend"), "does not exist")
+    _one_error(_cli(src, "-o", out, "--render", tmp_path / "r.png"), "needs a camera")
+    _one_error(_cli(src, "-o", out, "--element-size", "1e-5"), "raise the element size")
+    _one_error(_cli(src, "-o", out, "--element-size", "1e-5", "--target", "lightmap",
+                    "--lightmap-save", "exr"), "raise the element size")
+    assert not out.exists() and not (tmp_path / "r.png").exists()
+
+
+def test_cli_says_each_warning_once_and_counts_as_it_prints(fresh_blend, tmp_path):
+    """A white material's clamp warning comes once on stderr (before: twice, once from the
+    logger), and the report's JSON counts patches and elements as stdout does (before: both
+    sides, twice the figure)."""
+    import json
+    import scenes
+    objects = scenes.room(resolution=2, rho=1.0)
+    scenes.add_light("POINT", (1.0, 1.0, 1.2), energy=100.0)
+    src = tmp_path / "white.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+    run = _cli(src, "-o", tmp_path / "o.blend", "--report", tmp_path / "r.json",
+               "--preset", "preview")
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stderr.count("clamped to 0.999") == 1, run.stderr
+    rep = json.loads((tmp_path / "r.json").read_text())
+    summary = next(l for l in run.stdout.splitlines()
+                   if l.startswith("radiosity-bake:") and " patches, " in l)
+    assert f"{rep['patches']} patches, {rep['elements']} elements" in summary, summary
+
+
+def test_negative_light_power_and_emission_are_refused_by_name(fresh_blend):
+    """Negative power on a lamp said 'Nothing emits light'; negative emission strength was
+    baked as none. Both now refuse, naming the light or material, the file untouched."""
+    import scenes
+    from radiosity_baker.core.errors import RadiosityError
+    objects = scenes.room(resolution=2)
+    lamp = scenes.add_light("POINT", (1.0, 1.0, 1.2), energy=-100.0)
+    with pytest.raises(RadiosityError, match="'Point' have a negative power"):
+        radiosity_baker.bake()
+    lamp.data.energy = 100.0
+    panel = scenes.quad("Panel", [(0.8, 0.8, 1.4), (1.2, 0.8, 1.4), (1.2, 1.2, 1.4),
+                                  (0.8, 1.2, 1.4)],
+                        demo.new_material("Dark glow", (0.0, 0.0, 0.0), emission=(1, 1, 1),
+                                          strength=-5.0))
+    with pytest.raises(RadiosityError, match="'Dark glow'.*negative"):
+        radiosity_baker.bake()
+    assert all("Radiosity" not in o.data.attributes for o in objects + [panel])
