@@ -393,6 +393,17 @@ def _read_material(material):
 # Meshes and lights
 # --------------------------------------------------------------------------------------------
 
+def _alive(blender_object):
+    """Whether ``blender_object`` and its data still exist (not deleted since it was read)."""
+    try:
+        data = blender_object.data
+        if data is not None:
+            data.name
+        return True
+    except ReferenceError:
+        return False
+
+
 def _rendered_objects(view_layer):
     """Pointers of the objects Cycles renders in ``view_layer``: in a collection that is not
     excluded from it nor disabled in renders (camera icon), and not disabled in renders
@@ -735,6 +746,20 @@ class Export:
         self.targets = targets
         self.object_refs = object_refs
 
+    def drop_removed(self, groups=()):
+        """Forget the targets (and lightmap groups' members) whose Blender object or mesh was
+        deleted since the export — by a script or a timer while a modal bake ran: writing to
+        them raised ``ReferenceError`` and left the job stuck. Returns their names."""
+        names = self.scene.geometry.object_names
+        gone = [names[k] for k, obj in self.targets if not _alive(obj)]
+        if gone:
+            self.targets = [(k, obj) for k, obj in self.targets if _alive(obj)]
+            self.object_refs = [o if o is not None and _alive(o) else None
+                                for o in self.object_refs]
+        for g in groups:
+            g.objects = [(k, obj) for k, obj in g.objects if _alive(obj)]
+        return gone
+
 
 def export_scene(context, selected_only=False):
     """Read the evaluated scene into core arrays.
@@ -1024,7 +1049,10 @@ def restore_attributes(snapshot, attribute_name):
     """Undo :func:`write_attributes` on the meshes of an :func:`attribute_snapshot`."""
     for item in snapshot.values():
         mesh = item["mesh"]
-        attrs = mesh.color_attributes
+        try:
+            attrs = mesh.color_attributes
+        except ReferenceError:        # the mesh was deleted during the bake: nothing to undo
+            continue
         attr = attrs.get(attribute_name)
         data = item["data"]
         if data is None:

@@ -103,6 +103,31 @@ class _Context:
 PREVIEW_ATTRIBUTE = "Radiosity Preview"
 
 
+def _job_steps(export, groups, settings, out, cache, scene, lightmaps):
+    """A job's work in steps: the core bake, then its lightmaps; returns (result, lightmap
+    targets, lightmaps, notes)."""
+    share = 0.8 if lightmaps else 1.0
+    keep = out["relight"] != "OFF"
+    result = yield from scaled(bake_steps(export.scene, settings, cache=cache, keep_cache=keep),
+                               0.0, share)
+    if result.cache is not None and result.cache is not cache:
+        forget_caches(scene)       # the geometry changed: the new work replaces it
+        _CACHES[scene.name_full] = result.cache
+    notes, maps, targets = [], [], []
+    if lightmaps:
+        t = time.perf_counter()
+        export.drop_removed(groups)
+        targets, more = adapter.lightmap_targets(export, result, groups, settings,
+                                                 out["lightmap_uv"])
+        notes += more
+        maps = yield from scaled(bake_lightmaps_steps(result, targets, settings), share, 1.0)
+        result = dataclasses.replace(result, report=dataclasses.replace(
+            result.report, seconds=dict(result.report.seconds,
+                                        lightmap=time.perf_counter() - t),
+            lightmap_texels=int(sum(m.mask.sum() for m in maps))))
+    return result, targets, maps, notes
+
+
 class BakeJob:
     """One bake of a Blender scene in steps: the stepper the modal operator drives from a timer,
     and tests and headless runs drive directly.
@@ -159,30 +184,13 @@ class BakeJob:
         self._partial = None          # callable → core Preview, valid until the next step
         self._snapshot = None         # what the preview changed, to put back
         self._output = None
-        self._steps = self._run()
+        # The work holds no reference to the job, so a job dropped in any state is freed at
+        # once, in the thread that dropped it — not by the cycle collector, which may run in a
+        # worker thread of the next job and wait there on this one's worker (a deadlock).
+        self._steps = _job_steps(self.export, self.groups, settings, out, self.cache,
+                                 self.ctx.scene, self.lightmaps)
 
-    # -- the work -----------------------------------------------------------------------------
-    def _run(self):
-        settings, out = self.settings, self.options
-        share = 0.8 if self.lightmaps else 1.0
-        keep = out["relight"] != "OFF"
-        result = yield from scaled(bake_steps(self.export.scene, settings, cache=self.cache,
-                                              keep_cache=keep), 0.0, share)
-        if result.cache is not None and result.cache is not self.cache:
-            forget_caches(self.ctx.scene)       # the geometry changed: the new work replaces it
-            _CACHES[self.ctx.scene.name_full] = result.cache
-        notes, maps, targets = [], [], []
-        if self.lightmaps:
-            t = time.perf_counter()
-            targets, more = adapter.lightmap_targets(self.export, result, self.groups, settings,
-                                                     out["lightmap_uv"])
-            notes += more
-            maps = yield from scaled(bake_lightmaps_steps(result, targets, settings), share, 1.0)
-            result = dataclasses.replace(result, report=dataclasses.replace(
-                result.report, seconds=dict(result.report.seconds,
-                                            lightmap=time.perf_counter() - t),
-                lightmap_texels=int(sum(m.mask.sum() for m in maps))))
-        return result, targets, maps, notes
+
 
     def step(self, seconds=0.0):
         """Do at least one piece of work, and more until ``seconds`` have passed; returns True
@@ -233,6 +241,7 @@ class BakeJob:
         if partial is None:
             return False
         name = self.preview_attribute
+        self.export.drop_removed(self.groups)
         if adapter.other_attribute_named(self.export, name):
             return False          # ours, but no longer a colour attribute: not touched
         if self._snapshot is None:
@@ -261,6 +270,7 @@ class BakeJob:
         keep = keep_partial and self.attributes and self.state == "RUNNING"
         partial = self.partial() if keep else None
         self._steps.close()
+        self.export.drop_removed(self.groups)
         self._restore()
         self.state = "CANCELLED"
         self._partial = None
@@ -289,8 +299,11 @@ class BakeJob:
             raise RuntimeError(f"the bake was {self.state.lower()}")
         while self.step(60.0):
             pass
+        gone = self.export.drop_removed(self.groups)
         self._restore()
         result, targets, maps, notes = self._output
+        notes = [f"Object '{n}' was deleted during the bake: its result was not written"
+                 for n in gone] + list(notes)
         self.report = _write(self, result, targets, maps, list(notes))
         self.state, self._partial = "FINISHED", None
         self._store_report()

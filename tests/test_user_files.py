@@ -318,3 +318,73 @@ def test_negative_light_power_and_emission_are_refused_by_name(fresh_blend):
     with pytest.raises(RadiosityError, match="'Dark glow'.*negative"):
         radiosity_baker.bake()
     assert all("Radiosity" not in o.data.attributes for o in objects + [panel])
+
+
+# --------------------------------------------------------------------------------------------
+# 7. Jobs that end badly
+# --------------------------------------------------------------------------------------------
+
+def _attributes():
+    return {o.name: sorted(a.name for a in o.data.attributes)
+            for o in bpy.data.objects if o.type == "MESH"}
+
+
+def _running_job(**options):
+    """A room with a box under a lamp, and a job on it stepped into its solve with a preview
+    written; (job, every mesh's attributes before the job)."""
+    import scenes
+    from radiosity_baker.operators.api import BakeJob
+    objects = scenes.room(resolution=4)
+    scenes.add_light("POINT", (1.0, 1.0, 1.2), energy=100.0)
+    scenes.box("Box", (0.6, 0.6, 0.0), (1.0, 1.0, 0.4), objects[0].material_slots[0].material)
+    before = _attributes()
+    job = BakeJob(bpy.context.scene, **options)
+    while job.unshot_fraction is None:
+        assert job.step(0.01)
+    assert job.preview()
+    return job, before
+
+
+@pytest.mark.parametrize("end", ["preview_then_cancel", "finish"])
+def test_an_object_deleted_during_a_bake(fresh_blend, end):
+    """A script deletes an object while a modal bake runs (before: preview() and cancel()
+    raised ReferenceError, the job stayed RUNNING). Cancelled: the rest of the file is as
+    before; finished: the others get their light, the report names the deleted one."""
+    job, before = _running_job()
+    floor = bpy.data.objects["Floor"]
+    del before["Box"]
+    bpy.data.objects.remove(bpy.data.objects["Box"])
+    if end == "finish":
+        report = job.finish()
+        assert job.state == "FINISHED"
+        assert any("'Box' was deleted during the bake" in w for w in report.warnings)
+        assert "Radiosity" in floor.data.color_attributes
+        return
+    job.preview()
+    job.cancel()
+    assert job.state == "CANCELLED"
+    assert _attributes() == before
+
+
+def test_an_abandoned_job_is_freed_at_once_and_blocks_no_other(fresh_blend):
+    """A job dropped mid-solve (a script that gave up on it) is freed when its last reference
+    goes, not left for the cycle collector (which once ran in the next job's worker thread and
+    waited there on the abandoned job's: a deadlock); the next job then bakes."""
+    import faulthandler
+    import gc
+    import weakref
+    job, _ = _running_job()
+    gone = weakref.ref(job)
+    gc.disable()
+    try:
+        del job
+        assert gone() is None
+    finally:
+        gc.enable()
+    faulthandler.dump_traceback_later(300, exit=True)     # a hang fails, not blocks, the run
+    try:
+        radiosity_baker.clear()
+        report = radiosity_baker.bake()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+    assert "Floor" in report.objects
