@@ -28,7 +28,7 @@ from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons
 from .lights import direct_irradiance
 from .raycast import RayCaster
 from .solver import gather_steps
-from .steps import Step, drive, scaled
+from .steps import Step, drive, in_background, scaled
 from .textures import albedo_at
 from .tolerances import TOLERANCES
 
@@ -654,8 +654,11 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
             radiance = np.zeros((n_tex, 3))
             hidden = np.zeros(n_tex, bool)
             moved_total = 0
-            for a in range(0, n_tex, _TEXEL_CHUNK):
-                b = min(a + _TEXEL_CHUNK, n_tex)
+
+            def light(a, b):
+                """Light texels a:b (their radiance and hidden flags); returns how many
+                were moved out. Runs on a worker thread: one chunk of an emitter-lit
+                room at 128 texels/m took 1.6 s, too long for the UI in one piece."""
                 tri = tex.triangle[a:b]
                 face = tface[tri]
                 side = result.shown_side(face)
@@ -686,7 +689,7 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
                                            _PROBE_REACH * texel_size[tri], offset)
                 pts = pts + (moved_c - centre)[:, None, :]
                 centre = moved_c
-                moved_total += int(moved.sum())
+                n_moved = int(moved.sum())
                 P = pts.reshape(-1, 3)
                 N = np.repeat(nrm, k, axis=0)
                 rot = rng.random((len(P), 2))
@@ -729,6 +732,13 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
                         L[trans] += (tau[face[trans]] * np.einsum(
                             "nk,nkc->nc", w_k[trans], Et.reshape(len(trans), k, 3)) / np.pi)
                     radiance[a:b] = L
+                return n_moved
+
+            for a in range(0, n_tex, _TEXEL_CHUNK):
+                b = min(a + _TEXEL_CHUNK, n_tex)
+                moved_total += yield from in_background(
+                    light, a, b, fraction=0.1 + 0.9 * done / max(total, 1),
+                    message=f"lightmap {len(out) + 1}/{len(targets)}: {done}/{total} texels")
                 done += b - a
                 yield Step(0.1 + 0.9 * done / max(total, 1),
                            f"lightmap {len(out) + 1}/{len(targets)}: {done}/{total} texels")
