@@ -22,7 +22,7 @@ from typing import Callable, List, Optional, Sequence
 
 import numpy as np
 
-from .errors import InvalidSettingsError
+from .errors import InvalidGeometryError, InvalidSettingsError
 from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons,
                          stratified_unit_square)
 from .lights import direct_irradiance
@@ -95,7 +95,12 @@ def unwrap(meshes: Sequence, texels_per_metre: float, padding: int = 2,
             "objects into one atlas")
     atlas = xatlas.Atlas()
     for vertices, triangles in meshes:
-        atlas.add_mesh(np.ascontiguousarray(vertices, np.float32),
+        # Centred before float32: xatlas works in float32, and world coordinates far from the
+        # origin (a room on a site plan) round thin triangles to lines, the "bad geometry" its
+        # author names as what crashes its chart building (jpcy/xatlas#30).
+        v = np.asarray(vertices, np.float64)
+        v = v - (0.5 * (v.min(axis=0) + v.max(axis=0)) if len(v) else 0.0)
+        atlas.add_mesh(np.ascontiguousarray(v, np.float32),
                        np.ascontiguousarray(triangles, np.uint32))
     chart = xatlas.ChartOptions()
     chart.max_boundary_length = _MAX_BOUNDARY_TEXELS / texels_per_metre
@@ -104,6 +109,11 @@ def unwrap(meshes: Sequence, texels_per_metre: float, padding: int = 2,
     pack.padding = int(padding)
     pack.bilinear = True
     atlas.generate(chart, pack)
+    if atlas.atlas_count == 0 or min(atlas.width, atlas.height) <= 0:
+        raise InvalidGeometryError(
+            "xatlas could not unwrap these faces for a lightmap: they are too thin (slivers a "
+            "micrometre wide, or lines): delete them or merge their vertices by distance; "
+            "nothing was baked")
     if atlas.atlas_count != 1 or max(atlas.width, atlas.height) > max_size:
         side = max(atlas.width, atlas.height)
         raise InvalidSettingsError(
@@ -305,8 +315,12 @@ def unwrap_objects(geometry, objects, settings, density_scale=None):
         faces_l.append(face)
         corner_l.append(corner)
         owner.append(np.full(len(face), k, np.int64))
-    atlas = unwrap(meshes, settings.lightmap_density, settings.lightmap_padding,
-                   settings.lightmap_max_size)
+    try:
+        atlas = unwrap(meshes, settings.lightmap_density, settings.lightmap_padding,
+                       settings.lightmap_max_size)
+    except InvalidGeometryError as exc:
+        names = ", ".join(f"'{geometry.object_names[k]}'" for k in objects)
+        raise InvalidGeometryError(f"Object(s) {names}: {exc}") from None
     target = LightmapTarget(np.concatenate(faces_l), np.concatenate(corner_l),
                             np.concatenate(atlas.uv), atlas.width, atlas.height)
     return target, np.concatenate(owner)
