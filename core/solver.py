@@ -2829,15 +2829,18 @@ def _ray_gathering(ctx, settings):
         return _incident(bright_rows, corner, w, reachable, ev, R,
                          elements=bright_elements)[rep][cluster]
 
-    rest = _rest_share(incident, on_bright, bright_rows, bright_valid if bright_rows else None,
-                       w, reachable, ev, R, rep, cluster, elements=bright_elements
-                       if bright_rows else None)
+    # Table passes, each as long as a sweep: on a worker thread, as the sweeps are.
+    rest = yield from in_background(
+        _rest_share, incident, on_bright, bright_rows, bright_valid if bright_rows else None,
+        w, reachable, ev, R, rep, cluster, bright_elements if bright_rows else None,
+        fraction=0.5, message="bright surfaces")
     Lr = B.copy()
+
     def residual(Lr):
         KL = rest * incident(Lr - on_bright(Lr)) + from_bright(Lr)
         return KL, B + _scatter(h, KL, twin) - Lr
 
-    KL, res = residual(Lr)
+    KL, res = yield from in_background(residual, Lr, fraction=0.5, message="sweep 0")
     gathers = ctx.lit | (_scatter(h, inc_em + KL, twin).max(axis=1) > 0)
     # A sweep counts as every patch shot once, as for the full-matrix solvers, but as at most
     # 1000 shots (a large scene's sweep costs its table's entries, not its patches' rows).

@@ -1427,9 +1427,11 @@ def _loop_uvs(mesh, uv_name):
 def lightmap_targets(export, result, groups, settings, uv_name):
     """One core LightmapTarget per group: xatlas UVs, or the layer's (ours or the user's).
 
-    Returns (targets, notes).
+    In steps (xatlas runs on a worker thread: a dense mesh unwraps for seconds); returns
+    (targets, notes).
     """
     from ..core.lightmap import LightmapTarget, face_triangles, unwrap_objects
+    from ..core.steps import in_background
 
     geo = result.scene.geometry
     corners = geo.corners()
@@ -1438,7 +1440,8 @@ def lightmap_targets(export, result, groups, settings, uv_name):
         ks = [k for k, _ in g.objects]
         if g.source == "XATLAS":
             scale = [_object_density(o, settings) / settings.lightmap_density for _, o in g.objects]
-            target, _ = unwrap_objects(geo, ks, settings, density_scale=scale)
+            target, _ = yield from in_background(unwrap_objects, geo, ks, settings, scale,
+                                                 message="lightmap: unwrapping with xatlas")
             g.width, g.height = target.width, target.height
             targets.append(target)
             continue

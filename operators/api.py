@@ -117,8 +117,8 @@ def _job_steps(export, groups, settings, out, cache, scene, lightmaps):
     if lightmaps:
         t = time.perf_counter()
         export.drop_removed(groups)
-        targets, more = adapter.lightmap_targets(export, result, groups, settings,
-                                                 out["lightmap_uv"])
+        targets, more = yield from scaled(adapter.lightmap_targets(
+            export, result, groups, settings, out["lightmap_uv"]), share, share)
         notes += more
         maps = yield from scaled(bake_lightmaps_steps(result, targets, settings), share, 1.0)
         result = dataclasses.replace(result, report=dataclasses.replace(
