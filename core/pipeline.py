@@ -129,6 +129,9 @@ class BakeResult:
     #: The faces the hierarchy was built on: those of :attr:`scene` (less coincident copies) cut
     #: along the outlines of faces pressed against them (:mod:`core.imprint`). None: uncut.
     imprint: Optional[Imprinted] = None
+    #: Objects with faces lit far more inside than at their corners (see
+    #: :func:`lit_between_corners_warning`): their colour attribute cannot show that light.
+    lit_between_corners: Tuple[str, ...] = ()
 
     def hierarchy_face(self, face, points=None):
         """(hierarchy face (k,), flipped (k,)) for faces of :attr:`scene`; where faces were cut
@@ -200,6 +203,45 @@ class BakeResult:
         face = np.asarray(face, np.int64)
         _, flip = self.hierarchy_face(face)
         return self.face_side[face].astype(np.int64) ^ flip.astype(np.int64)
+
+
+#: Warn where a face's light inside is this many times the brightest of its own corners …
+_BETWEEN_CORNERS = 10.0
+#: … and at least this share of the brightest light in the scene's receivers.
+_BETWEEN_CORNERS_FLOOR = 0.05
+
+
+def _lit_between_corners(h, radiance, geometry):
+    """Names of the objects with faces whose light falls between their corners (a lamp's spot
+    inside one face of a 10 km ground plane): a colour attribute on the corners shows them
+    dark — the right values there, not what the user expects to see."""
+    R0 = h.n_receivers // 2
+    lum = np.maximum(radiance[:R0], radiance[R0:]) @ LUMINANCE
+    W = h.grid.width
+    face = h.receiver_key // (W * W)
+    c = h.grid.corners[face]                                             # (R0, 4, 3)
+    d = np.linalg.norm(c - h.receiver_position[:R0, None, :], axis=2).min(axis=1)
+    at_corner = d <= 1e-9 * max(h.diagonal, 1e-300)
+    F = len(h.grid.corners)
+    inside = np.zeros(F)
+    np.maximum.at(inside, face, lum)
+    corners = np.zeros(F)
+    np.maximum.at(corners, face[at_corner], lum[at_corner])
+    top = float(lum.max()) if len(lum) else 0.0
+    bad = (inside > _BETWEEN_CORNERS * corners) & (inside >= _BETWEEN_CORNERS_FLOOR * top) & \
+        (top > 0)
+    objects = np.unique(geometry.face_object[np.flatnonzero(bad)])
+    return tuple(geometry.object_names[k] for k in objects)
+
+
+def lit_between_corners_warning(names):
+    """The warning for :attr:`BakeResult.lit_between_corners` (colour-attribute outputs)."""
+    listed = ", ".join(f"'{n}'" for n in names[:5]) + \
+        (f" and {len(names) - 5} more" if len(names) > 5 else "")
+    return (f"{listed}: light falls inside faces far larger than it (faces lit "
+            f"≥ {_BETWEEN_CORNERS:g}× more inside than at their corners — a lamp's spot on one "
+            "huge face): a colour attribute holds the corners and shows them dark; subdivide the "
+            "mesh there, or bake a lightmap")
 
 
 #: Warn when more than this share of the emitted power is lost to discretisation.
@@ -854,6 +896,7 @@ def _finish(full, coincident, imp, h, sol, L, reached, settings, warnings, secon
     if sol.unshot_fraction > settings.unshot_threshold:
         warnings.append(f"Stopped at the shot/time limit with {sol.unshot_fraction:.1%} of the power "
                         f"unshot (target {settings.unshot_threshold:.1%})")
+    between = _lit_between_corners(h, sol.receiver_radiance, imp.scene.geometry)
     t = time.perf_counter()
     scene, corner, side, face_map, face_flip = _shown(full, coincident, imp, h, sol.receiver_radiance,
                                                       settings.side_output)
@@ -870,4 +913,5 @@ def _finish(full, coincident, imp, h, sol, L, reached, settings, warnings, secon
                      energy=_energy_dict(sol.energy), relit=relit)
     log.info("bake: %s", rep.summary())
     return BakeResult(scene, h, sol, corner, side, rep, face_map, face_flip, E_direct, cache,
-                      None if imp.n_cut == 0 and not imp.hidden.any() else imp)
+                      imprint=None if imp.n_cut == 0 and not imp.hidden.any() else imp,
+                      lit_between_corners=between)

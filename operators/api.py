@@ -13,6 +13,7 @@ import bpy
 from ..core import BakeReport, BakeSettings, bake_steps
 from ..core.errors import BakeCancelled, InvalidSettingsError, RadiosityError
 from ..core.lightmap import bake_lightmaps_steps
+from ..core.pipeline import lit_between_corners_warning
 from ..core.settings import preset_settings
 from ..core.steps import scaled
 from . import adapter
@@ -328,6 +329,8 @@ def _write(job, result, targets, maps, notes):
     elif job.attributes:
         written, more = adapter.write_attributes(export, result, out["attribute_name"])
         notes += more
+        if result.lit_between_corners:
+            notes.append(lit_between_corners_warning(result.lit_between_corners))
         hooked_objects = [obj for _, obj in export.targets if obj.name in written]
     if job.lightmaps:
         images, more = adapter.write_lightmaps(export, result, groups, targets, maps,

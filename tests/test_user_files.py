@@ -388,3 +388,26 @@ def test_an_abandoned_job_is_freed_at_once_and_blocks_no_other(fresh_blend):
     finally:
         faulthandler.cancel_dump_traceback_later()
     assert "Floor" in report.objects
+
+
+# --------------------------------------------------------------------------------------------
+# 4. Odd scales: a lamp over one huge face
+# --------------------------------------------------------------------------------------------
+
+def test_a_lamp_over_one_huge_face_is_not_silently_black(fresh_blend):
+    """A 10 km ground plane of one quad under a small lamp: its four corners, 7 km from the
+    lamp, are rightly dark, so the colour attribute shows the plane black (before: with no word
+    why). The report says so and what to do; a lightmap of it shows the spot, with no such
+    warning."""
+    import scenes
+    g = 5000.0
+    ground = scenes.quad("Ground", [(-g, -g, 0), (g, -g, 0), (g, g, 0), (-g, g, 0)],
+                         demo.new_material("Grass", (0.5, 0.5, 0.5)))
+    scenes.add_light("POINT", (0.0, 0.0, 1.0), energy=10.0)
+    report = radiosity_baker.bake()
+    assert luminance(corner_radiance(ground)).max() < 1e-6
+    assert any("'Ground': light falls inside faces far larger" in w for w in report.warnings), \
+        report.warnings
+    radiosity_baker.clear()
+    report = radiosity_baker.bake(output="LIGHTMAP", lightmap_density=0.05)
+    assert not any("light falls inside" in w for w in report.warnings), report.warnings
