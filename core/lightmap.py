@@ -25,6 +25,7 @@ import numpy as np
 from .errors import InvalidGeometryError, InvalidSettingsError
 from .formfactor import (move_toward, point_polygon_form_factor, sample_polygons,
                          stratified_unit_square)
+from .glass import glass_caster, glazed
 from .lights import direct_irradiance
 from .raycast import RayCaster
 from .solver import gather_steps
@@ -385,7 +386,9 @@ def _point_irradiance(result, points, normals, caster, offset, samples, rng, rot
     scene, h = result.scene, result.hierarchy
     E = _emitter_irradiance(h, points, normals, caster, offset, samples, rng)
     if len(scene.lights):
-        E += direct_irradiance(scene.lights, points, normals, caster, offset, samples, rng,
+        E += direct_irradiance(scene.lights, points, normals,
+                               glazed(caster, getattr(caster, "glass_caster", None)), offset,
+                               samples, rng,
                                far=10.0 * h.diagonal, rotation=rotation, world_samples=samples,
                                environment=scene.environment)
     return E
@@ -650,6 +653,7 @@ def bake_lightmaps_steps(result, targets: Sequence[LightmapTarget], settings, to
     done = 0
     out = []
     caster = RayCaster(tris, settings.threads)
+    caster.glass_caster = glass_caster(scene, settings.threads)
     try:
         yield Step(0.0, "lightmap: gathering the indirect light")
         L_ind = yield from scaled(indirect_radiance_steps(result, caster, settings, tol), 0.0, 0.1)

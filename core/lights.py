@@ -260,9 +260,9 @@ def world_irradiance(lights, points, normals, caster, offset, samples, world_sam
         uv = (base[None] + rng.random((b - a, 1, 2))) % 1.0
         d = _cosine_directions(uv, normals[a:b]).reshape(-1, 3)
         org = np.repeat(origin[a:b], world_samples, axis=0)
-        free = caster.visible(org, org + far * d)
+        free = caster.visible(org, org + far * d)      # (a share, through glass panes)
         for j in portals:
-            free &= ~_through_portal(lights, j, org, d)
+            free = free * ~_through_portal(lights, j, org, d)
         E[a:b] += np.pi * seen(d, free).reshape(b - a, world_samples, 3).mean(axis=1)
     return E
 

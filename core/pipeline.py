@@ -10,6 +10,7 @@ from .hierarchy import Hierarchy, build_hierarchy, refine, with_materials
 from .imprint import Imprinted, imprint
 from .lights import direct_irradiance, light_irradiance
 from .memory import check_memory
+from .glass import glass_caster, glazed
 from .portals import with_openings
 from .raycast import RayCaster
 from .scene import POINT, SPOT, Scene, validate
@@ -389,6 +390,7 @@ def _direct(scene, h, caster, settings, tol, receivers=None, salt=1):
     if not len(scene.lights):
         return np.zeros((len(idx), 0))
     rng = np.random.default_rng(settings.seed + salt)
+    caster = glazed(caster, getattr(caster, "glass_caster", None))
     return direct_irradiance(scene.lights, h.receiver_point[idx], h.receiver_normal[idx], caster,
                              tol.ray_offset * h.diagonal, settings.light_samples, rng,
                              far=10.0 * h.diagonal, per_light=True,
@@ -426,6 +428,10 @@ def geometry_key(scene: Scene, settings: BakeSettings) -> str:
         digest.update(name.encode() + arr.tobytes())
     if scene.environment is not None:     # its strength may change; its image may not
         digest.update(np.ascontiguousarray(scene.environment.pixels).tobytes())
+    glass = getattr(scene, "glass", None)
+    if glass is not None:                 # panes shade the direct light the cache holds
+        for arr in (glass.triangles, glass.colour, glass.ior, glass.sheet):
+            digest.update(np.ascontiguousarray(arr).tobytes())
     for name in sorted(BakeSettings.__dataclass_fields__):
         if name not in RELIGHT_FREE:
             digest.update(f"{name}={getattr(settings, name)!r};".encode())
@@ -759,6 +765,7 @@ def bake_steps(scene: Scene, settings: BakeSettings = BakeSettings(), tol=TOLERA
     t = time.perf_counter()
     tris, _ = h.grid.triangles()
     caster = RayCaster(tris, settings.threads)
+    caster.glass_caster = glass_caster(scene, settings.threads)
     seconds["embree"] = time.perf_counter() - t
     # The cache holds the hierarchy the solve ran on; outputs that refine after the solve
     # (element outputs) are not relit from it.

@@ -239,6 +239,9 @@ class Scene:
     #: The World's environment map, when its background is one (its WORLD lights carry the
     #: strength per band).
     environment: Optional[Environment] = None
+    #: Thin clear glass panes (core.glass): not part of the radiosity geometry; light to the
+    #: lamps and the sky passes them less their Fresnel reflection.
+    glass: Optional[object] = None
 
     @property
     def diagonal(self) -> float:

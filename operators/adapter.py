@@ -12,6 +12,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import InvalidGeometryError, RadiosityError
+from ..core.glass import Glass
 from ..core.textures import AlbedoTexture
 from ..core.scene import (AREA, DISK, ELLIPSE, POINT, RECTANGLE, SPOT, SQUARE, SUN, WORLD,
                           Environment, Geometry, Lights, Materials, Scene)
@@ -303,6 +304,42 @@ def _user_output(material):
     others = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"
               and not n.name.startswith(NODE_PREFIX) and n.target in ("ALL", "CYCLES")]
     return others[0] if others else None
+
+
+#: Principled BSDFs at least this transmissive are panes of glass, not diffuse surfaces.
+_GLASS_TRANSMISSION = 0.5
+
+
+def _closed(faces):
+    """Whether faces (f, 4) (-1 pads triangles) are a closed surface: every edge in two faces
+    (a pane modelled as a box, not a sheet)."""
+    edges = []
+    for f in faces:
+        ring = [int(x) for x in f if x >= 0]
+        edges += [tuple(sorted((ring[i], ring[(i + 1) % len(ring)]))) for i in range(len(ring))]
+    if not edges:
+        return False
+    _, counts = np.unique(np.array(edges), axis=0, return_counts=True)
+    return bool((counts == 2).all())
+
+
+def glass_of(material):
+    """(colour (3,), IOR) when ``material`` is clear glass — a Glass BSDF, or a Principled BSDF
+    with Transmission ≥ 0.5 (and not metallic) — at its surface output; else None."""
+    if material is None or material.node_tree is None:
+        return None
+    out = _user_output(material)
+    if out is None or not out.inputs["Surface"].is_linked:
+        return None
+    node = out.inputs["Surface"].links[0].from_node
+    notes = []
+    if node.bl_idname == "ShaderNodeBsdfGlass":
+        return _socket_color(node, "Color", notes), _socket_float(node, "IOR", notes, 1.5)
+    if node.bl_idname == "ShaderNodeBsdfPrincipled":
+        if (_socket_float(node, "Transmission Weight", notes) >= _GLASS_TRANSMISSION
+                and _socket_float(node, "Metallic", notes) < 0.5):
+            return _socket_color(node, "Base Color", notes), _socket_float(node, "IOR", notes, 1.5)
+    return None
 
 
 def _is_display_material(material):
@@ -786,13 +823,18 @@ def _export_scene(context, selected_only, n_hidden):
     mat_rows = []
     problems = {}
 
+    glass_rows = {}            # material row → (colour, IOR) of clear glass
+
     def material_row(material):
         key = material.name if material is not None else None
         if key not in mat_index:
             rho, emission, tau, problem, texture = read_material(material, with_texture=True)
             mat_index[key] = len(mat_rows)
             mat_rows.append((key or "(no material)", rho, emission, tau, texture))
-            if problem:
+            glass = glass_of(material)
+            if glass is not None:
+                glass_rows[mat_index[key]] = glass
+            elif problem:
                 problems[key] = problem
         return mat_index[key]
 
@@ -821,6 +863,7 @@ def _export_scene(context, selected_only, n_hidden):
         return out
 
     verts, faces, fobj, fmat, floops, fuv = [], [], [], [], [], []
+    glass_tris, glass_colour, glass_ior, glass_sheet, glass_names = [], [], [], [], set()
     any_uv = False
     names, refs, targets = [], [], []
     light_recs = []
@@ -864,6 +907,24 @@ def _export_scene(context, selected_only, n_hidden):
             v, f, loops, mi, uvs = _placed(local, inst.matrix_world, uvs)
         else:
             v, f, loops, mi = _placed(local, inst.matrix_world)
+        if glass_rows:
+            # Panes of glass leave the geometry: light passes them (core.glass).
+            pane = np.isin(f_mat, list(glass_rows)) if len(f) else np.zeros(0, bool)
+            if pane.any():
+                sheet = not _closed(f[pane])
+                for row in np.flatnonzero(pane):
+                    tri = [(0, 1, 2)] if f[row, 3] < 0 else [(0, 1, 2), (0, 2, 3)]
+                    for a, b, c in tri:
+                        glass_tris.append(v[f[row, [a, b, c]]])
+                        colour, ior = glass_rows[int(f_mat[row])]
+                        glass_colour.append(colour)
+                        glass_ior.append(ior)
+                        glass_sheet.append(sheet)
+                glass_names.add(name)
+                keep = ~pane
+                f, loops, f_mat = f[keep], loops[keep], f_mat[keep]
+                if uvs is not None:
+                    uvs = uvs[keep]
         if len(f) == 0:
             continue
         k = len(names)
@@ -911,7 +972,13 @@ def _export_scene(context, selected_only, n_hidden):
                           np.array([r[2] for r in mat_rows]), np.array([r[3] for r in mat_rows]),
                           textures if any(t is not None for t in textures) else None)
     lights = Lights.concat(light_recs)
-    return Export(Scene(geometry, materials, lights, tuple(warnings), environment), targets, refs)
+    glass = None
+    if glass_tris:
+        glass = Glass(np.array(glass_tris, np.float64), np.array(glass_colour, np.float64),
+                      np.array(glass_ior, np.float64), np.array(glass_sheet, bool),
+                      tuple(sorted(glass_names)))
+    return Export(Scene(geometry, materials, lights, tuple(warnings), environment, glass),
+                  targets, refs)
 
 
 def mesh_loops_of(blender_object, depsgraph):

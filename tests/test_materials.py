@@ -146,9 +146,10 @@ def test_unread_materials_are_named_in_the_bake_report(fresh_blend):
     import radiosity_baker
     import scenes
     objects = scenes.room(resolution=2)
-    glass = _material(lambda t: t.nodes.new("ShaderNodeBsdfGlass").outputs[0])
-    glass.name = "FrostedGlass"
-    objects[0].data.materials[0] = glass
+    # (A Glass BSDF was the example here; it is read now, as a pane: test_user_files.)
+    skin = _material(lambda t: t.nodes.new("ShaderNodeSubsurfaceScattering").outputs[0])
+    skin.name = "Skin"
+    objects[0].data.materials[0] = skin
     scenes.add_light("POINT", (1.0, 1.0, 1.0), energy=20.0)
     report = radiosity_baker.bake()
-    assert any("'FrostedGlass'" in w and "cannot read" in w for w in report.warnings)
+    assert any("'Skin'" in w and "cannot read" in w for w in report.warnings)

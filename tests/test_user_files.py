@@ -411,3 +411,98 @@ def test_a_lamp_over_one_huge_face_is_not_silently_black(fresh_blend):
     radiosity_baker.clear()
     report = radiosity_baker.bake(output="LIGHTMAP", lightmap_density=0.05)
     assert not any("light falls inside" in w for w in report.warnings), report.warnings
+
+
+# --------------------------------------------------------------------------------------------
+# 6. Glazing
+# --------------------------------------------------------------------------------------------
+
+def _skylight_room():
+    """A 2 × 2 × 1.5 m room with an 80 cm skylight, under a uniform sky (no sun)."""
+    import scenes
+    objects = scenes.room(size=(2.0, 2.0, 1.5), resolution=4, window=(0.6, 1.4, 0.6, 1.4))
+    demo.uniform_world(bpy.context.scene, strength=1.0)
+    return objects
+
+
+def _glass_material(kind, ior=1.5):
+    mat = bpy.data.materials.new(kind)
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    tree = mat.node_tree
+    tree.nodes.clear()
+    out = tree.nodes.new("ShaderNodeOutputMaterial")
+    if kind == "Glass BSDF":
+        node = tree.nodes.new("ShaderNodeBsdfGlass")
+        node.inputs["Color"].default_value = (1, 1, 1, 1)
+        node.inputs["Roughness"].default_value = 0.0
+    else:
+        node = tree.nodes.new("ShaderNodeBsdfPrincipled")
+        node.inputs["Base Color"].default_value = (1, 1, 1, 1)
+        node.inputs["Transmission Weight"].default_value = 1.0
+        node.inputs["Roughness"].default_value = 0.0
+    node.inputs["IOR"].default_value = ior
+    tree.links.new(node.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def test_thin_glass_transmittance_is_fresnel():
+    """A ray through a sheet of glass keeps (1 − R)/(1 + R) (0.923 at normal incidence for
+    n = 1.5), through a closed pane 1 − R per face (0.9216), less at grazing angles."""
+    from radiosity_baker.core.glass import Glass, GlassCaster
+    tri = np.array([[(-1, -1, 0), (1, -1, 0), (1, 1, 0)], [(-1, -1, 0), (1, 1, 0), (-1, 1, 0)]],
+                   float)
+    for sheet, normal in ((True, (1 - 0.04) / (1 + 0.04)), (False, 0.96 ** 2)):
+        glass = GlassCaster(Glass(tri, np.ones((2, 3)), np.full(2, 1.5), np.full(2, sheet)))
+        if sheet:
+            T = glass.transmittance(np.array([[0, 0, -1.0]]), np.array([[0, 0, 1.0]]))
+        else:          # a closed pane: its two faces
+            box = np.concatenate([tri, tri + [0, 0, 0.004]])
+            glass = GlassCaster(Glass(box, np.ones((4, 3)), np.full(4, 1.5), np.zeros(4, bool)))
+            T = glass.transmittance(np.array([[0, 0, -1.0]]), np.array([[0, 0, 1.0]]))
+        assert np.allclose(T, normal, atol=1e-3), (sheet, T)
+    glass = GlassCaster(Glass(tri, np.ones((2, 3)), np.full(2, 1.5), np.ones(2, bool)))
+    grazing = glass.transmittance(np.array([[-0.9, 0, -0.1]]), np.array([[0.9, 0, 0.1]]))
+    assert grazing.max() < 0.5
+    assert np.allclose(glass.transmittance(np.array([[0, 0, 1.0]]), np.array([[0, 0, 2.0]])), 1)
+
+
+@pytest.mark.parametrize("kind", ["Glass BSDF", "Principled transmission"])
+def test_a_glazed_skylight_passes_daylight_less_its_fresnel_loss(fresh_blend, kind):
+    """A clear pane in the skylight (a single plane): the floor gets the open skylight's light
+    less the pane's Fresnel loss — 8 % at normal incidence, more for the sky's slanting light:
+    0.85–0.93 of the open skylight (before: a Glass BSDF read as opaque grey, the floor 0.17×;
+    a Principled transmission pane as nothing at all, 1.0×)."""
+    import scenes
+    objects = _skylight_room()
+    radiosity_baker.bake()
+    open_floor = luminance(_radiance(["Floor"])["Floor"]).mean()
+    radiosity_baker.clear()
+    scenes.quad("Pane", [(0.6, 0.6, 1.5), (1.4, 0.6, 1.5), (1.4, 1.4, 1.5), (0.6, 1.4, 1.5)],
+                _glass_material(kind))
+    report = radiosity_baker.bake()
+    assert "Pane" not in report.objects
+    ratio = luminance(_radiance(["Floor"])["Floor"]).mean() / open_floor
+    assert 0.85 <= ratio <= 0.93, ratio
+
+
+@pytest.mark.cycles
+def test_a_glazed_skylight_against_cycles(fresh_blend):
+    """The skylight glazed with a 4 mm Glass BSDF pane (a closed box), against Cycles with
+    Filter Glossy off (on, it roughens the glass for paths from a diffuse surface: the floor
+    then reads 0.58 of the open skylight). The floor within 4 % of Cycles, the walls within
+    7 %: what the pane reflects back into the room (its inner face, 4–8 %) is not modelled —
+    light that leaves through a pane is gone — which the walls and most of all the ceiling,
+    lit by the room's own light, show (the ceiling 19 % under)."""
+    import scenes
+    import cycles_oracle
+    objects = _skylight_room()
+    scenes.box("Pane", (0.6, 0.6, 1.490), (1.4, 1.4, 1.494), _glass_material("Glass BSDF"))
+    radiosity_baker.bake()
+    bpy.context.scene.cycles.blur_glossy = 0.0
+    refs = [cycles_oracle.bake_corner_radiance(objects, samples=512, seed=s) for s in (0, 1)]
+    ratios = {o.name: luminance(corner_radiance(o)).mean()
+              / np.mean([luminance(r[o.name]).mean() for r in refs]) for o in objects}
+    print("glazed skylight vs Cycles:", {k: round(v, 3) for k, v in ratios.items()})
+    assert abs(ratios["Floor"] - 1) <= 0.04, ratios
+    assert all(abs(ratios[w] - 1) <= 0.07 for w in ("Front", "Back", "Left", "Right")), ratios
