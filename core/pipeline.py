@@ -210,6 +210,8 @@ class BakeResult:
 _BETWEEN_CORNERS = 10.0
 #: … and at least this share of the brightest light in the scene's receivers.
 _BETWEEN_CORNERS_FLOOR = 0.05
+#: Receivers whose face corners are compared at once (about 100 bytes each).
+_CORNER_CHUNK = 1 << 18
 
 
 def _lit_between_corners(h, radiance, geometry):
@@ -220,9 +222,12 @@ def _lit_between_corners(h, radiance, geometry):
     lum = np.maximum(radiance[:R0], radiance[R0:]) @ LUMINANCE
     W = h.grid.width
     face = h.receiver_key // (W * W)
-    c = h.grid.corners[face]                                             # (R0, 4, 3)
-    d = np.linalg.norm(c - h.receiver_position[:R0, None, :], axis=2).min(axis=1)
-    at_corner = d <= 1e-9 * max(h.diagonal, 1e-300)
+    at_corner = np.zeros(R0, bool)
+    for a in range(0, R0, _CORNER_CHUNK):        # (chunk, 4, 3) at a time, not (R0, 4, 3)
+        b = min(a + _CORNER_CHUNK, R0)
+        c = h.grid.corners[face[a:b]]
+        d = np.linalg.norm(c - h.receiver_position[a:b, None, :], axis=2).min(axis=1)
+        at_corner[a:b] = d <= 1e-9 * max(h.diagonal, 1e-300)
     F = len(h.grid.corners)
     inside = np.zeros(F)
     np.maximum.at(inside, face, lum)

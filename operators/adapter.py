@@ -461,7 +461,7 @@ def _rendered_objects(view_layer):
 
 
 @contextmanager
-def _shown_in_viewport(scene, view_layer):
+def _shown_in_viewport(scene, view_layer, rendered):
     """Objects and collections hidden in the viewport (eye or monitor icon) but rendered are
     shown while the block runs, so that the depsgraph evaluates them (it leaves hidden objects
     out), and hidden again after it, exactly as they were. Yields how many were hidden."""
@@ -479,7 +479,6 @@ def _shown_in_viewport(scene, view_layer):
                 walk(child)
 
     walk(view_layer.layer_collection)
-    rendered = _rendered_objects(view_layer)
     n_hidden = sum(1 for o in scene.objects
                    if o.as_pointer() in rendered and not o.visible_get(view_layer=view_layer))
     selected = {o.as_pointer() for o in hidden_eye if o.select_get(view_layer=view_layer)}
@@ -806,15 +805,15 @@ def export_scene(context, selected_only=False):
     takes part in the lighting; lights likewise.
     With ``selected_only`` only the selected objects receive results (the targets).
     """
-    with _shown_in_viewport(context.scene, context.view_layer) as n_hidden:
-        return _export_scene(context, selected_only, n_hidden)
+    rendered = _rendered_objects(context.view_layer)
+    with _shown_in_viewport(context.scene, context.view_layer, rendered) as n_hidden:
+        return _export_scene(context, selected_only, rendered, n_hidden)
 
 
-def _export_scene(context, selected_only, n_hidden):
+def _export_scene(context, selected_only, rendered, n_hidden):
     scene = context.scene
     view_layer = context.view_layer
     depsgraph = context.evaluated_depsgraph_get()  # a bpy.types.Context or api._Context
-    rendered = _rendered_objects(view_layer)
     warnings = []
     if n_hidden:
         warnings.append(f"{n_hidden} object(s) hidden in the viewport were baked, as they "
